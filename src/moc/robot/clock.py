@@ -1,0 +1,92 @@
+"""Robot time and human time: clocks advanced by a model of the real arm, not by wall time."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimeModel:
+    """How long a real arm takes for each kind of action (defaults: Baxter-like)."""
+
+    # Fraction of each joint's speed limit a planned move uses; real controllers
+    # rarely run every joint at its limit, and Baxter moves at ~0.3-0.6 of it in practice.
+    speed_fraction: float = 0.5
+    # Time to reach cruise speed and to slow down again (trapezoidal profile).
+    accel_time_s: float = 0.25
+    settle_time_s: float = 0.3
+    capture_time_s: float = 0.05
+    range_read_time_s: float = 1.0 / 30.0
+    gripper_time_s: float = 0.8
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.speed_fraction <= 1.0:
+            raise ValueError(f"speed_fraction must be in (0, 1], got {self.speed_fraction}")
+        for name in ("accel_time_s", "settle_time_s", "capture_time_s", "gripper_time_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0")
+
+
+def joint_move_time_s(
+    delta_q_rad: NDArray[np.float64],
+    max_speed_rad_s: NDArray[np.float64],
+    model: TimeModel,
+    *,
+    speed: float = 1.0,
+) -> float:
+    """Robot seconds for a synchronized joint move: the slowest joint sets the time.
+
+    Each joint follows a trapezoidal profile with cruise speed speed_fraction*speed*limit;
+    a move too short to reach cruise speed takes a triangular profile instead.
+    """
+    if not 0.0 < speed <= 1.0:
+        raise ValueError(f"speed must be in (0, 1], got {speed}")
+    dq = np.abs(np.asarray(delta_q_rad, dtype=np.float64))
+    if dq.size == 0 or float(dq.max()) == 0.0:
+        return 0.0
+    v = model.speed_fraction * speed * np.asarray(max_speed_rad_s, dtype=np.float64)
+    ta = model.accel_time_s
+    # Trapezoid: distance = v * (t - ta); triangle when dq < v * ta: t = 2 * sqrt(dq * ta / v).
+    trapezoid = dq / v + ta
+    triangle = 2.0 * np.sqrt(dq * ta / v)
+    per_joint = np.where(dq >= v * ta, trapezoid, triangle)
+    return float(per_joint.max()) + model.settle_time_s
+
+
+class Clock:
+    """A monotonically advancing clock with time accounted per named phase."""
+
+    def __init__(self) -> None:
+        self._now_s = 0.0
+        self._by_phase: dict[str, float] = defaultdict(float)
+        self._phase = "other"
+
+    @property
+    def now_s(self) -> float:
+        """Seconds elapsed on this clock."""
+        return self._now_s
+
+    @property
+    def phase(self) -> str:
+        """The phase that time is currently charged to."""
+        return self._phase
+
+    def set_phase(self, name: str) -> str:
+        """Charge later time to phase name; returns the previous phase."""
+        previous, self._phase = self._phase, name
+        return previous
+
+    def advance(self, seconds: float) -> None:
+        """Add seconds (>= 0) to the clock and to the current phase."""
+        if seconds < 0 or not np.isfinite(seconds):
+            raise ValueError(f"cannot advance a clock by {seconds} s")
+        self._now_s += seconds
+        self._by_phase[self._phase] += seconds
+
+    def by_phase(self) -> dict[str, float]:
+        """Seconds charged to each phase so far."""
+        return dict(self._by_phase)

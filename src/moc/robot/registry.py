@@ -1,0 +1,56 @@
+"""One explicit registry of robot backends: name -> factory."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from moc.errors import BackendError, ConfigError
+from moc.robot.interface import Robot
+
+RobotFactory = Callable[..., Robot]
+
+_BACKENDS: dict[str, Callable[[], RobotFactory]] = {}
+
+
+def register_backend(name: str, loader: Callable[[], RobotFactory]) -> None:
+    """Register a backend; loader imports lazily so optional extras stay optional."""
+    if name in _BACKENDS:
+        raise ConfigError(f"robot backend {name!r} is already registered")
+    _BACKENDS[name] = loader
+
+
+def available_backends() -> list[str]:
+    """Names of every registered backend."""
+    return sorted(_BACKENDS)
+
+
+def create_robot(name: str, **kwargs: Any) -> Robot:
+    """Build a robot of the named backend."""
+    if name not in _BACKENDS:
+        raise ConfigError(
+            f"unknown robot backend {name!r}; valid choices: {', '.join(available_backends())}"
+        )
+    factory = _BACKENDS[name]()
+    return factory(**kwargs)
+
+
+def _lazy(module: str, attribute: str) -> Callable[[], RobotFactory]:
+    """A loader importing module.attribute only when the backend is first used."""
+
+    def load() -> RobotFactory:
+        try:
+            factory: RobotFactory = getattr(importlib.import_module(module), attribute)
+        except ImportError as error:
+            raise BackendError(
+                f"robot backend needs {module} which failed to import ({error}); "
+                "install the extra, e.g. pip install 'moc[sim]'"
+            ) from error
+        return factory
+
+    return load
+
+
+# The simulator is the default robot; a real arm's driver is one more line here.
+register_backend("sim", _lazy("moc.sim.robot", "SimRobot"))

@@ -1,0 +1,74 @@
+"""Shared value types: camera intrinsics, images, gripper results."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from moc.geometry import Pose
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics in pixels for an image of width_px × height_px."""
+
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+
+    def matrix(self) -> NDArray[np.float64]:
+        """The 3×3 camera matrix K."""
+        return np.array(
+            [[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]]
+        )
+
+    def to_dict(self) -> dict[str, float | int]:
+        """Plain form for YAML/JSON."""
+        return {
+            "width_px": self.width_px,
+            "height_px": self.height_px,
+            "fx_px": self.fx_px,
+            "fy_px": self.fy_px,
+            "cx_px": self.cx_px,
+            "cy_px": self.cy_px,
+        }
+
+    @staticmethod
+    def from_fovy(width_px: int, height_px: int, fovy_deg: float) -> CameraIntrinsics:
+        """Square-pixel intrinsics of a camera with vertical field of view fovy_deg."""
+        f = 0.5 * height_px / np.tan(np.deg2rad(fovy_deg) / 2.0)
+        return CameraIntrinsics(
+            width_px=width_px,
+            height_px=height_px,
+            fx_px=float(f),
+            fy_px=float(f),
+            cx_px=(width_px - 1) / 2.0,
+            cy_px=(height_px - 1) / 2.0,
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class Image:
+    """An RGB image, rgb (H, W, 3) uint8, with the camera's intrinsics and table_T_camera.
+
+    The camera frame follows the OpenCV convention: x right, y down, z forward (optical axis).
+    """
+
+    rgb: NDArray[np.uint8]
+    intrinsics: CameraIntrinsics
+    table_T_camera: Pose
+    robot_time_s: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class GripResult:
+    """What the gripper reports after closing: finger opening and whether it holds something."""
+
+    width_m: float
+    holding: bool
+    force_n: float = 0.0
