@@ -1,0 +1,294 @@
+"""Deterministic YAML writing and typed YAML reading whose errors name the file and field path."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+import yaml
+
+from moc.errors import ModelFormatError
+from moc.geometry import Pose
+from moc.model.schema import JsonValue, plain_value
+
+
+class Flow(list[Any]):
+    """A list written in YAML flow style ([a, b, c]): poses, shapes, short vectors."""
+
+
+class _Dumper(yaml.SafeDumper):
+    """SafeDumper that writes Flow lists inline; everything it writes safe_load reads back."""
+
+
+def _represent_flow(dumper: yaml.SafeDumper, data: Flow) -> yaml.Node:
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", list(data), flow_style=True)
+
+
+_Dumper.add_representer(Flow, _represent_flow)
+
+
+def dump_yaml(data: Mapping[str, Any]) -> bytes:
+    """YAML bytes of data in its given key order; floats are written with repr (exact)."""
+    text = yaml.dump(
+        dict(data),
+        Dumper=_Dumper,
+        sort_keys=False,
+        default_flow_style=False,
+        allow_unicode=True,
+        width=100,
+    )
+    return text.encode("utf-8")
+
+
+def sorted_plain(value: JsonValue) -> JsonValue:
+    """A JSON-like value with every mapping's keys sorted, so free-form data dumps stably."""
+    if isinstance(value, dict):
+        return {key: sorted_plain(value[key]) for key in sorted(value)}
+    if isinstance(value, list):
+        return [sorted_plain(item) for item in value]
+    return value
+
+
+def format_time(value: datetime) -> str:
+    """ISO-8601 UTC with microseconds and a Z suffix, e.g. 2025-01-02T03:04:05.000000Z."""
+    return value.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def pose_dict(pose: Pose) -> dict[str, Flow]:
+    """Pose.to_dict with its vectors written inline."""
+    plain = pose.to_dict()
+    return {key: Flow(plain[key]) for key in ("position_m", "quat_wxyz")}
+
+
+def _show(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _type_name(value: object) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, Mapping):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    return f"{type(value).__name__} {_show(value)}"
+
+
+def load_yaml(file: str, data: bytes) -> Fields:
+    """Parse YAML bytes with yaml.safe_load; the top level must be a mapping."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ModelFormatError(
+            f"{file}: not UTF-8 text ({error.reason} at byte {error.start})"
+        ) from None
+    try:
+        top = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        where = ""
+        mark = getattr(error, "problem_mark", None)
+        if mark is not None:
+            where = f" at line {mark.line + 1}, column {mark.column + 1}"
+        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        raise ModelFormatError(f"{file}: invalid YAML{where}: {problem}") from None
+    if not isinstance(top, dict):
+        got = "an empty document" if top is None else _type_name(top)
+        raise ModelFormatError(f"{file}: the top level must be a mapping, got {got}")
+    return Fields(file, top)
+
+
+_MISSING = object()
+
+
+class Fields:
+    """A YAML mapping read field by field; every error says '<file>: field '<path>' ...'."""
+
+    def __init__(self, file: str, data: Mapping[Any, Any], prefix: str = "") -> None:
+        self.file = file
+        self.data = data
+        self.prefix = prefix
+
+    def path(self, key: str) -> str:
+        """The dotted field path of key."""
+        return f"{self.prefix}.{key}" if self.prefix else key
+
+    def error(self, key: str, message: str) -> ModelFormatError:
+        """A ModelFormatError about field key."""
+        return ModelFormatError(f"{self.file}: field '{self.path(key)}' {message}")
+
+    def has(self, key: str) -> bool:
+        """Whether key is present (even if null)."""
+        return key in self.data
+
+    def get(self, key: str, default: object = _MISSING) -> Any:
+        """The raw value of key; a missing key is an error unless a default is given."""
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            raise ModelFormatError(f"{self.file}: required field '{self.path(key)}' is missing")
+        return default
+
+    def text(self, key: str, *, allow_empty: bool = False, default: object = _MISSING) -> str:
+        """A string field."""
+        value = self.get(key, default)
+        if not isinstance(value, str):
+            raise self.error(key, f"must be a string, got {_type_name(value)}")
+        if not allow_empty and not value.strip():
+            raise self.error(key, "must not be empty")
+        return value
+
+    def optional_text(self, key: str) -> str | None:
+        """A string field that may be null or absent."""
+        if self.get(key, None) is None:
+            return None
+        return self.text(key)
+
+    def number(
+        self, key: str, *, min_value: float | None = None, default: object = _MISSING
+    ) -> float:
+        """A finite int-or-float field."""
+        value = self.get(key, default)
+        return self._number(key, value, min_value)
+
+    def _number(self, key: str, value: object, min_value: float | None) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"must be a number, got {_show(value)}")
+        number = float(value)
+        if not math.isfinite(number):
+            raise self.error(key, f"must be finite, got {_show(value)}")
+        if min_value is not None and number < min_value:
+            raise self.error(key, f"must be >= {min_value!r}, got {_show(value)}")
+        return number
+
+    def integer(self, key: str, *, min_value: int | None = None, default: object = _MISSING) -> int:
+        """An integer field (bools are not integers here)."""
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"must be an integer, got {_show(value)}")
+        if min_value is not None and value < min_value:
+            raise self.error(key, f"must be >= {min_value}, got {value}")
+        return value
+
+    def optional_integer(self, key: str, *, min_value: int | None = None) -> int | None:
+        """An integer field that may be null or absent."""
+        if self.get(key, None) is None:
+            return None
+        return self.integer(key, min_value=min_value)
+
+    def numbers(self, key: str, length: int) -> list[float]:
+        """A list of exactly `length` finite numbers."""
+        value = self.get(key)
+        if not isinstance(value, list) or len(value) != length:
+            raise self.error(key, f"must be a list of {length} numbers, got {_show(value)}")
+        return [self._number(f"{key}[{i}]", item, None) for i, item in enumerate(value)]
+
+    def integers(self, key: str, length: int, *, min_value: int | None = None) -> list[int]:
+        """A list of exactly `length` integers."""
+        value = self.get(key)
+        if (
+            not isinstance(value, list)
+            or len(value) != length
+            or any(isinstance(v, bool) or not isinstance(v, int) for v in value)
+        ):
+            raise self.error(key, f"must be a list of {length} integers, got {_show(value)}")
+        if min_value is not None and any(v < min_value for v in value):
+            raise self.error(key, f"must hold integers >= {min_value}, got {_show(value)}")
+        return list(value)
+
+    def texts(self, key: str, *, default: object = _MISSING) -> list[str]:
+        """A list of non-empty strings."""
+        value = self.get(key, default)
+        if not isinstance(value, list):
+            raise self.error(key, f"must be a list of strings, got {_type_name(value)}")
+        for i, item in enumerate(value):
+            if not isinstance(item, str) or not item.strip():
+                raise self.error(f"{key}[{i}]", f"must be a non-empty string, got {_show(item)}")
+        return list(value)
+
+    def mapping(self, key: str, *, default: object = _MISSING) -> Fields:
+        """A nested mapping field."""
+        value = self.get(key, default)
+        if not isinstance(value, dict):
+            raise self.error(key, f"must be a mapping, got {_type_name(value)}")
+        return Fields(self.file, value, self.path(key))
+
+    def items(self, key: str) -> list[Fields]:
+        """A list of mappings, each read with path key[i]."""
+        value = self.get(key)
+        if not isinstance(value, list):
+            raise self.error(key, f"must be a list, got {_type_name(value)}")
+        out = []
+        for i, item in enumerate(value):
+            if not isinstance(item, dict):
+                raise self.error(f"{key}[{i}]", f"must be a mapping, got {_type_name(item)}")
+            out.append(Fields(self.file, item, self.path(f"{key}[{i}]")))
+        return out
+
+    def entries(self) -> Iterator[tuple[str, Any]]:
+        """(key, value) pairs; every key must be a string."""
+        for key, value in self.data.items():
+            if not isinstance(key, str):
+                raise ModelFormatError(
+                    f"{self.file}: field '{self.prefix or '<top>'}' has a non-string key "
+                    f"{_show(key)}"
+                )
+            yield key, value
+
+    def plain(self, key: str, *, default: object = _MISSING) -> dict[str, JsonValue]:
+        """A free-form mapping of JSON-like values."""
+        value = self.get(key, default)
+        if not isinstance(value, dict):
+            raise self.error(key, f"must be a mapping, got {_type_name(value)}")
+        checked = plain_value(value, f"{self.file}: field '{self.path(key)}'")
+        assert isinstance(checked, dict)
+        return checked
+
+    def timestamp(self, key: str) -> datetime:
+        """An ISO-8601 timestamp with a timezone (written as ...Z), returned in UTC."""
+        value = self.get(key)
+        if isinstance(value, str):
+            try:
+                parsed = datetime.fromisoformat(value)
+            except ValueError:
+                raise self.error(key, f"must be an ISO-8601 time, got {_show(value)}") from None
+        elif isinstance(value, datetime):
+            parsed = value  # an unquoted YAML timestamp
+        else:
+            raise self.error(key, f"must be an ISO-8601 time string, got {_show(value)}")
+        if parsed.tzinfo is None or parsed.utcoffset() is None:
+            raise self.error(key, f"must include a timezone (e.g. a Z suffix), got {_show(value)}")
+        return parsed.astimezone(UTC)
+
+    def pose(self, key: str) -> Pose:
+        """A Pose in to_dict form: position_m (3 numbers), quat_wxyz (4 numbers, non-zero)."""
+        sub = self.mapping(key)
+        position = sub.numbers("position_m", 3)
+        quat = sub.numbers("quat_wxyz", 4)
+        if float(np.linalg.norm(quat)) < 1e-9:
+            raise sub.error("quat_wxyz", "must not be the zero quaternion")
+        return Pose(position_m=np.array(position), quat_wxyz=np.array(quat))
+
+    def choice(self, key: str, choices: tuple[str, ...]) -> str:
+        """A string field restricted to choices."""
+        value = self.get(key)
+        if value not in choices:
+            raise self.error(key, f"must be one of {', '.join(choices)}, got {_show(value)}")
+        assert isinstance(value, str)
+        return value
+
+
+@contextmanager
+def in_file(file: str) -> Iterator[None]:
+    """Prefix ModelFormatErrors raised by dataclass checks with the file being read."""
+    try:
+        yield
+    except ModelFormatError as error:
+        message = str(error)
+        if message.startswith(f"{file}:"):
+            raise
+        raise ModelFormatError(f"{file}: {message}") from None
