@@ -1,0 +1,1 @@
+"""MuJoCo simulation of the workcell: Baxter arm, gripper, wrist sensors, table, objects."""

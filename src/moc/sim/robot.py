@@ -1,0 +1,198 @@
+"""SimRobot: the moc.robot.Robot interface on the MuJoCo workcell, plus a simulated operator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from moc.errors import ConfigError, UnreachableError
+from moc.geometry import FloatArray, Pose, crane_pose
+from moc.robot.clock import Clock, TimeModel, joint_move_time_s
+from moc.sim import baxter
+from moc.sim.ik import IKSolver
+from moc.sim.workcell import SimConfig, Workcell
+from moc.types import CameraIntrinsics, GripResult, Image
+
+# Where the arm starts: a crane pose over the middle of the workspace.
+HOME_POSE = crane_pose(0.0, 0.0, 0.40, 0.0)
+# Cartesian waypoint spacing for straight-line hand motions.
+_STEP_M = 0.01
+_STEP_RAD = math.radians(3.0)
+# Joint-space waypoint spacing when a straight line is not possible.
+_JOINT_STEP_RAD = 0.02
+# A straight-line waypoint may not jump further than this in any joint.
+_MAX_WAYPOINT_JUMP_RAD = 0.3
+# The gripper reports holding when the fingers stop this much short of fully closed.
+HOLDING_MARGIN_M = 0.001
+
+
+class SimOperator:
+    """A simulated human beside the robot; every action advances its own human-time clock.
+
+    Times are plausible seconds for a person standing at the table: PLACE_TIME_S to pick an
+    object up from a bin and set it down at a marked spot, RESET_TIME_S to walk over, pick up a
+    knocked-over or dropped object and put it back where it was.
+    """
+
+    PLACE_TIME_S = 6.0
+    RESET_TIME_S = 10.0
+
+    def __init__(self, workcell: Workcell) -> None:
+        """An operator working on workcell."""
+        self.clock = Clock()
+        self._workcell = workcell
+        self._instances: dict[str, str] = {}
+        self._placed: dict[str, tuple[float, float, float]] = {}
+
+    def instance(self, name: str) -> str:
+        """The workcell instance name of an object this operator placed (or the name itself)."""
+        if name in self._instances:
+            return self._instances[name]
+        if name in self._workcell.objects():
+            return name
+        raise ConfigError(
+            f"object {name!r} was never placed; placed: {', '.join(self._instances) or '(none)'}"
+        )
+
+    def place_object(self, name: str, *, x_m: float, y_m: float, yaw_rad: float) -> None:
+        """Put the named object (library name or instance) upright at (x, y) with yaw."""
+        wc = self._workcell
+        if name in self._instances or name in wc.objects():
+            wc.set_object_pose(self.instance(name), wc.resting_pose(x_m, y_m, yaw_rad))
+        else:
+            self._instances[name] = wc.add_object(name, x_m=x_m, y_m=y_m, yaw_rad=yaw_rad)
+        self._placed[name] = (x_m, y_m, yaw_rad)
+        self.clock.advance(self.PLACE_TIME_S)
+
+    def reset_object(self, name: str) -> None:
+        """Put the named object back where it was last placed."""
+        if name not in self._placed:
+            raise ConfigError(
+                f"cannot reset {name!r}: it was never placed; placed: "
+                f"{', '.join(self._placed) or '(none)'}"
+            )
+        x_m, y_m, yaw_rad = self._placed[name]
+        wc = self._workcell
+        wc.set_object_pose(self.instance(name), wc.resting_pose(x_m, y_m, yaw_rad))
+        self.clock.advance(self.RESET_TIME_S)
+
+
+class SimRobot:
+    """Baxter's right arm in MuJoCo behind the moc.robot.Robot interface.
+
+    Robot time follows moc.robot.TimeModel and Baxter's joint speed limits; free-space moves
+    are executed kinematically (checked for collisions), moves that touch objects or carry
+    one run full physics with the joint servos.
+    """
+
+    def __init__(
+        self, config: SimConfig | None = None, *, time_model: TimeModel | None = None
+    ) -> None:
+        """A robot at its home crane pose with the gripper open."""
+        self.config = config or SimConfig()
+        self.time_model = time_model or TimeModel()
+        self.clock = Clock()
+        self.workcell = Workcell(self.config)
+        self.operator = SimOperator(self.workcell)
+        self.ik = IKSolver(min_hand_z_m=0.0)
+        self._noise = np.random.default_rng([self.config.seed, 7])
+        self._intrinsics = CameraIntrinsics.from_fovy(
+            self.config.image_width_px, self.config.image_height_px, self.config.camera_fovy_deg
+        )
+        self.workcell.set_arm_q(self.ik.solve(HOME_POSE, seed=self.workcell.arm_q()))
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """The wrist camera's intrinsics."""
+        return self._intrinsics
+
+    def joint_positions(self) -> FloatArray:
+        """Arm joint angles (7,), rad, order s0 s1 e0 e1 w0 w1 w2."""
+        return self.workcell.arm_q()
+
+    def hand_pose(self) -> Pose:
+        """The hand's current pose in the table frame."""
+        return self.workcell.hand_pose()
+
+    def _straight_path(self, q0: FloatArray, start: Pose, goal: Pose) -> list[FloatArray] | None:
+        dist = float(np.linalg.norm(goal.position_m - start.position_m))
+        angle = start.distance_to(goal)[1]
+        n = max(1, math.ceil(dist / _STEP_M), math.ceil(angle / _STEP_RAD))
+        rots = Rotation.from_quat(
+            [np.roll(start.quat_wxyz, -1), np.roll(goal.quat_wxyz, -1)]
+        )  # scipy wants x, y, z, w
+        slerp = Slerp([0.0, 1.0], rots)
+        path = [q0]
+        for i in range(1, n + 1):
+            s = i / n
+            rot = slerp([s]).as_matrix()[0]
+            pos = (1 - s) * start.position_m + s * goal.position_m
+            try:
+                q = self.ik.solve(Pose.from_rotation(rot, pos), seed=path[-1], restarts=False)
+            except UnreachableError:
+                return None
+            if float(np.max(np.abs(q - path[-1]))) > _MAX_WAYPOINT_JUMP_RAD:
+                return None
+            path.append(q)
+        return path
+
+    def move_hand(self, table_T_hand: Pose, *, speed: float = 1.0) -> None:
+        """Move the hand to a pose; raises UnreachableError naming the pose if it cannot."""
+        wc = self.workcell
+        q0 = wc.arm_q()
+        start = wc.hand_pose()
+        # Solve the goal with restarts first: unreachable goals fail here, by name.
+        q_goal = self.ik.solve(table_T_hand, seed=q0)
+        path = self._straight_path(q0, start, table_T_hand)
+        if path is None:
+            steps = max(1, math.ceil(float(np.max(np.abs(q_goal - q0))) / _JOINT_STEP_RAD))
+            path = [q0 + (q_goal - q0) * (i / steps) for i in range(steps + 1)]
+        q_end = path[-1]
+        duration = joint_move_time_s(
+            q_end - q0, baxter.JOINT_MAX_SPEED_RAD_S, self.time_model, speed=speed
+        )
+        held = wc.held_object()
+        touched = wc.check_path(path, f"move_hand to {table_T_hand}")
+        if held is not None or touched:
+            wc.run_arm_path(path, duration)
+        else:
+            wc.set_arm_q(q_end)
+        self.clock.advance(duration)
+
+    def camera(self) -> Image:
+        """Capture a wrist-camera image (OpenCV camera frame in table_T_camera)."""
+        rgb = self.workcell.render_wrist()
+        self.clock.advance(self.time_model.capture_time_s)
+        return Image(
+            rgb=rgb,
+            intrinsics=self._intrinsics,
+            table_T_camera=self.workcell.wrist_camera_pose(),
+            robot_time_s=self.clock.now_s,
+        )
+
+    def range_m(self) -> float | None:
+        """The IR range reading (distance from hand_T_range along +z), None when out of range.
+
+        Gaussian noise of config.range_noise_sigma_m is added to in-range readings.
+        """
+        true_m = self.workcell.range_true_m()
+        self.clock.advance(self.time_model.range_read_time_s)
+        cfg = self.config
+        if true_m is None or not cfg.range_min_m <= true_m <= cfg.range_max_m:
+            return None
+        return float(true_m + self._noise.normal(0.0, cfg.range_noise_sigma_m))
+
+    def open_gripper(self) -> None:
+        """Open the gripper fully (physics runs, so a held object drops)."""
+        self.workcell.run_gripper(closed=False)
+        self.clock.advance(self.time_model.gripper_time_s)
+
+    def close_gripper(self) -> GripResult:
+        """Close the gripper until the fingers stop; report the opening and whether it holds."""
+        force_n = self.workcell.run_gripper(closed=True)
+        self.clock.advance(self.time_model.gripper_time_s)
+        width_m = self.workcell.finger_width_m()
+        holding = width_m > self.config.finger_closed_width_m + HOLDING_MARGIN_M
+        return GripResult(width_m=width_m, holding=holding, force_n=force_n if holding else 0.0)
