@@ -1,7 +1,6 @@
 # moc: `make demo` runs the main job, `make test` runs the whole suite; both set everything up first.
 VENV := .venv
 BIN := $(VENV)/bin
-export MUJOCO_GL ?= egl
 
 .PHONY: setup demo test lint typecheck pytest bench clean
 

@@ -11,20 +11,33 @@ import json
 import math
 import os
 import platform
+import statistics
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import moc.sim  # noqa: F401  (picks headless GL before MuJoCo loads)
+
+# isort: split
 
 import mujoco
 import numpy as np
 
 from moc.geometry import crane_pose
-from moc.sim.baxter import WORKSPACE
+from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.robot import SimRobot
-from moc.sim.workcell import SimConfig
+from moc.sim.workcell import SimConfig, Workcell
 
 TARGETS = {"render_fps_640x400": 10.0, "physics_steps_per_s": 2000.0, "ik_solves_per_s": 50.0}
+
+
+def _steps_per_s(workcell: Workcell, steps: int, repeats: int) -> float:
+    """Median physics steps per second over repeats of steps mj_step calls."""
+    runs = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        mujoco.mj_step(workcell.model, workcell.data, nstep=steps)
+        runs.append(steps / (time.perf_counter() - start))
+    return statistics.median(runs)
 
 
 def main() -> None:
@@ -34,54 +47,84 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--solves", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "sim_speed.json"))
     args = parser.parse_args()
 
     robot = SimRobot(SimConfig(seed=args.seed, image_width_px=640, image_height_px=400))
-    robot.workcell.add_object("box:40x40x60", x_m=0.0, y_m=0.05, yaw_rad=0.3)
-    robot.move_hand(crane_pose(0.0, 0.05, 0.30, 0.0))
+    robot.workcell.add_object("ycb:025_mug", x_m=0.03, y_m=-0.03, yaw_rad=0.3)
+    robot.move_hand(crane_pose(0.03, -0.03, 0.30, 0.0))
 
     robot.camera()  # first frame builds the GL context
-    start = time.perf_counter()
-    for _ in range(args.frames):
-        robot.camera()
-    render_fps = args.frames / (time.perf_counter() - start)
+    fps_runs = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        for _ in range(args.frames):
+            robot.camera()
+        fps_runs.append(args.frames / (time.perf_counter() - start))
+    render_fps = statistics.median(fps_runs)
 
-    wc = robot.workcell
-    start = time.perf_counter()
-    mujoco.mj_step(wc.model, wc.data, nstep=args.steps)
-    physics_steps_per_s = args.steps / (time.perf_counter() - start)
+    # Physics with the arm servoing and the gripper squeezing the mug's rim (contacts on
+    # the 32-part convex decomposition), against the arm alone as this run's baseline.
+    robot.move_hand(crane_pose(0.03, -0.03 - 0.035, 0.05, 0.0))
+    robot.workcell.set_gripper_target(closed=True)
+    loaded = _steps_per_s(robot.workcell, args.steps, args.repeats)
+    robot.workcell.close()
+    bare = Workcell(SimConfig(seed=args.seed))
+    baseline = _steps_per_s(bare, args.steps, args.repeats)
+    bare.close()
+    physics_steps_per_s = loaded
 
+    robot = SimRobot(SimConfig(seed=args.seed))
     rng = np.random.default_rng(args.seed)
     targets = [
         crane_pose(
             float(rng.uniform(WORKSPACE.x_min_m, WORKSPACE.x_max_m)),
             float(rng.uniform(WORKSPACE.y_min_m, WORKSPACE.y_max_m)),
-            float(rng.uniform(0.02, 0.70)),
+            float(rng.uniform(0.02, WORKSPACE_MAX_HAND_Z_M)),
             float(rng.uniform(-math.pi, math.pi)),
         )
         for _ in range(args.solves)
     ]
-    q = robot.joint_positions()
-    start = time.perf_counter()
-    for target in targets:
-        q = robot.ik.solve(target, seed=q)
-    ik_solves_per_s = args.solves / (time.perf_counter() - start)
-    wc.close()
+    ik_runs = []
+    for _ in range(args.repeats):
+        q = robot.joint_positions()
+        start = time.perf_counter()
+        for target in targets:
+            q = robot.ik.solve(target, seed=q)
+        ik_runs.append(args.solves / (time.perf_counter() - start))
+    ik_solves_per_s = statistics.median(ik_runs)
+    robot.workcell.close()
 
     summary = {
         "render_fps_640x400": round(render_fps, 1),
         "physics_steps_per_s": round(physics_steps_per_s, 0),
         "ik_solves_per_s": round(ik_solves_per_s, 1),
     }
+    baseline_info = {
+        "physics_steps_per_s_arm_only": round(baseline, 0),
+        "physics_ratio_with_mug_vs_arm_only": round(physics_steps_per_s / baseline, 3),
+        "scene": "right arm servoing, gripper closing on the rim of ycb:025_mug (32 convex parts)",
+        "statistic": f"median of {args.repeats} repeats",
+    }
     print(f"{'measure':<22}{'value':>12}{'target':>10}  ok")
     for key, value in summary.items():
         print(f"{key:<22}{value:>12}{TARGETS[key]:>10}  {'yes' if value >= TARGETS[key] else 'NO'}")
+    print(
+        f"baseline: arm-only physics {baseline_info['physics_steps_per_s_arm_only']:.0f} steps/s; "
+        f"with the mug {baseline_info['physics_ratio_with_mug_vs_arm_only']:.2f}x of that"
+    )
     result = {
         "summary": summary,
         "targets": TARGETS,
+        "baseline": baseline_info,
         "seed": args.seed,
-        "settings": {"frames": args.frames, "steps": args.steps, "solves": args.solves},
+        "settings": {
+            "frames": args.frames,
+            "steps": args.steps,
+            "solves": args.solves,
+            "repeats": args.repeats,
+        },
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),

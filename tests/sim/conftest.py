@@ -2,27 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from collections.abc import Iterator
 
 import pytest
 
-# Headless rendering: EGL first; fall back to OSMesa when no EGL context can be created.
-# MuJoCo picks its GL backend at import time, so the probe runs in a child process.
-os.environ.setdefault("MUJOCO_GL", "egl")
-if os.environ["MUJOCO_GL"] == "egl":
-    _probe = subprocess.run(
-        [sys.executable, "-c", "import mujoco; mujoco.GLContext(16, 16).make_current()"],
-        capture_output=True,
-        check=False,
-        env=dict(os.environ),
-    )
-    if _probe.returncode != 0:
-        os.environ["MUJOCO_GL"] = "osmesa"
-        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-
+# Importing moc.sim picks headless GL (EGL, else OSMesa) before MuJoCo loads.
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 

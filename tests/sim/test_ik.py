@@ -11,7 +11,7 @@ import pytest
 from moc.errors import UnreachableError
 from moc.geometry import Pose, crane_pose
 from moc.sim import baxter
-from moc.sim.baxter import WORKSPACE
+from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.ik import IKSolver
 from moc.sim.workcell import Workcell
 
@@ -27,7 +27,7 @@ def _random_crane_poses(n: int, seed: int) -> list[Pose]:
         crane_pose(
             float(rng.uniform(WORKSPACE.x_min_m, WORKSPACE.x_max_m)),
             float(rng.uniform(WORKSPACE.y_min_m, WORKSPACE.y_max_m)),
-            float(rng.uniform(0.02, 0.70)),
+            float(rng.uniform(0.02, WORKSPACE_MAX_HAND_Z_M)),
             float(rng.uniform(-math.pi, math.pi)),
         )
         for _ in range(n)
@@ -55,7 +55,7 @@ def test_reaches_random_crane_poses_within_1mm_and_half_degree(
 def test_workspace_corners_reachable_at_extreme_heights_and_yaws(solver: IKSolver) -> None:
     for x in (WORKSPACE.x_min_m, WORKSPACE.x_max_m):
         for y in (WORKSPACE.y_min_m, WORKSPACE.y_max_m):
-            for z in (0.02, 0.70):
+            for z in (0.02, WORKSPACE_MAX_HAND_Z_M):
                 for yaw in np.linspace(-math.pi, math.pi, 9):
                     q = solver.solve(crane_pose(x, y, z, float(yaw)))
                     pos_err, rot_err = solver.forward(q).distance_to(

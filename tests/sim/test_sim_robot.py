@@ -43,11 +43,19 @@ def test_move_reaches_the_pose_and_charges_joint_move_time(robot: SimRobot) -> N
         q1 = robot.joint_positions()
         pos_err, rot_err = robot.hand_pose().distance_to(target)
         assert pos_err < 1e-3 and rot_err < math.radians(0.5)
+        path = robot.last_path_q
+        assert np.allclose(path[0], q0) and np.allclose(path[-1], q1)
+        travel = np.abs(np.diff(np.asarray(path), axis=0)).sum(axis=0)
         expected = joint_move_time_s(
-            q1 - q0, baxter.JOINT_MAX_SPEED_RAD_S, robot.time_model, speed=speed
+            travel, baxter.JOINT_MAX_SPEED_RAD_S, robot.time_model, speed=speed
         )
         assert robot.clock.now_s - t0 == pytest.approx(expected, rel=1e-9)
         assert expected > robot.time_model.settle_time_s
+        # Never cheaper than moving each joint straight to its goal.
+        direct = joint_move_time_s(
+            q1 - q0, baxter.JOINT_MAX_SPEED_RAD_S, robot.time_model, speed=speed
+        )
+        assert expected >= direct - 1e-12
 
 
 def test_unreachable_move_raises_and_changes_nothing(robot: SimRobot) -> None:

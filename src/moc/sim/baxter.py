@@ -183,9 +183,12 @@ class Workspace:
         return self.x_min_m <= x_m <= self.x_max_m and self.y_min_m <= y_m <= self.y_max_m
 
 
-# Where crane poses (hand 0.02-0.70 m over the table, any yaw) are reachable without
-# touching the table; measured with moc.sim.ik on this model, checked by tests/sim/test_ik.py.
-WORKSPACE = Workspace(x_min_m=-0.09, x_max_m=0.09, y_min_m=-0.28, y_max_m=0.28)
+# Crane poses are reachable at any yaw over this region for hand heights 0.02 to
+# WORKSPACE_MAX_HAND_Z_M (camera up to ~0.65 m, the highest registration view of the reference); found
+# by sweeping moc.sim.ik over a grid on this model, checked by tests/sim/test_ik.py. Lower
+# down the arm reaches further (to x ~ +0.3 at hand heights up to 0.45 m).
+WORKSPACE_MAX_HAND_Z_M = 0.55
+WORKSPACE = Workspace(x_min_m=-0.10, x_max_m=0.16, y_min_m=-0.36, y_max_m=0.30)
 
 
 def _fmt(values: FloatArray | tuple[float, ...]) -> str:

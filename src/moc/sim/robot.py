@@ -28,6 +28,11 @@ _MAX_WAYPOINT_JUMP_RAD = 0.3
 HOLDING_MARGIN_M = 0.001
 
 
+def path_travel_rad(path_q: list[FloatArray]) -> FloatArray:
+    """Total angle (7,) each joint travels along a waypoint path."""
+    return np.asarray(np.abs(np.diff(np.asarray(path_q), axis=0)).sum(axis=0))
+
+
 class SimOperator:
     """A simulated human beside the robot; every action advances its own human-time clock.
 
@@ -102,6 +107,7 @@ class SimRobot:
             self.config.image_width_px, self.config.image_height_px, self.config.camera_fovy_deg
         )
         self.workcell.set_arm_q(self.ik.solve(HOME_POSE, seed=self.workcell.arm_q()))
+        self.last_path_q: list[FloatArray] = [self.workcell.arm_q()]
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -150,9 +156,12 @@ class SimRobot:
             steps = max(1, math.ceil(float(np.max(np.abs(q_goal - q0))) / _JOINT_STEP_RAD))
             path = [q0 + (q_goal - q0) * (i / steps) for i in range(steps + 1)]
         q_end = path[-1]
+        # A straight hand line need not move each joint monotonically: charge what each
+        # joint really travels along the path, not just its end-to-end change.
         duration = joint_move_time_s(
-            q_end - q0, baxter.JOINT_MAX_SPEED_RAD_S, self.time_model, speed=speed
+            path_travel_rad(path), baxter.JOINT_MAX_SPEED_RAD_S, self.time_model, speed=speed
         )
+        self.last_path_q = path
         held = wc.held_object()
         touched = wc.check_path(path, f"move_hand to {table_T_hand}")
         if held is not None or touched:

@@ -1,0 +1,65 @@
+"""The `moc sim snapshot` and `moc demo` commands on the real simulator."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from moc.cli import main
+
+
+def test_snapshot_writes_the_wrist_image_over_the_object(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "shots" / "mug.png"
+    code = main(["sim", "snapshot", "--object", "ycb:025_mug", "--out", str(out), "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape == (400, 640, 3)
+    assert summary["image"] == str(out.resolve())
+    assert summary["robot_time_s"] > 0 and summary["human_time_s"] > 0
+    # The hand went where the operator put the object: the mug is under the image centre.
+    truth = np.array(summary["object_xyz_m_truth"][:2])
+    assert np.linalg.norm(truth - np.array([0.03, -0.03])) < 0.01
+    assert not list(out.parent.glob(".*.tmp")), "no temporary files left behind"
+
+
+def test_snapshot_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert (
+        main(["sim", "snapshot", "--object", "ycb:025_mug", "--out", str(tmp_path / "a.jpg")]) == 2
+    )
+    assert ".png" in capsys.readouterr().err
+    assert main(["sim", "snapshot", "--object", "teapot", "--out", str(tmp_path / "a.png")]) == 2
+    err = capsys.readouterr().err
+    assert "teapot" in err and "ycb:" in err and "proc:" in err
+    code = main(
+        [
+            "sim",
+            "snapshot",
+            "--object",
+            "box:40x40x60",
+            "--out",
+            str(tmp_path / "a.png"),
+            "--height",
+            "2",
+        ]
+    )
+    assert code == 2
+    assert "hand height" in capsys.readouterr().err
+    assert not (tmp_path / "a.png").exists()
+
+
+def test_demo_prints_where_it_wrote_the_image(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    image = tmp_path / "wrist.png"
+    assert f"wrote the wrist image to {image.resolve()}" in out
+    assert "robot_time_s" in out
+    assert cv2.imread(str(image)) is not None
