@@ -29,3 +29,32 @@ class ModelFormatError(MocError):
 
 class BackendError(MocError):
     """A robot backend is unavailable (for example MuJoCo is not installed)."""
+
+
+class ProposalError(MocError):
+    """Object proposals could not give the single object a caller asked for."""
+
+
+class NoObjectError(ProposalError):
+    """No object was found on the table in the image."""
+
+
+class ObjectTouchesBorderError(ProposalError):
+    """The object's box touches the image border, so it may be cut off; `sides` says where."""
+
+    def __init__(self, message: str, *, sides: tuple[str, ...] = (), box: object = None) -> None:
+        super().__init__(message)
+        self.sides = sides  # subset of ("left", "top", "right", "bottom")
+        self.box = box  # the moc.model.BoundingBox that touches the border
+
+
+class MultipleObjectsError(ProposalError):
+    """More than one object was found where exactly one was expected; `boxes` lists them."""
+
+    def __init__(self, message: str, *, boxes: tuple[object, ...] = ()) -> None:
+        super().__init__(message)
+        self.boxes = boxes  # moc.model.BoundingBox per object, largest first
+
+
+class LocalizationError(MocError):
+    """A registered object could not be found in the image (absent, occluded or out of view)."""

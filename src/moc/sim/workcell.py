@@ -28,11 +28,14 @@ from moc.sim.objects import VISUAL_GROUP, ObjectSpec, load_object
 __all__ = ["WORKSPACE", "SimConfig", "Workcell", "Workspace", "table_texture_path"]
 
 # Table top extents in the table frame (near edge just in front of Baxter's torso).
-TABLE_X_RANGE_M = (-0.32, 0.68)
-TABLE_Y_RANGE_M = (-0.6, 0.6)
+# The near edge runs under Baxter's torso (a static body, so no contact is computed) because
+# the wrist camera at scan heights sees ~0.4 m to each side: with the edge in view, the void
+# beyond it would be the strongest "object" in every image.
+TABLE_X_RANGE_M = (-0.75, 0.90)
+TABLE_Y_RANGE_M = (-0.95, 0.95)
 TABLE_THICKNESS_M = 0.04
 _TEXTURE_SIZE_PX = 2048
-_TEXTURE_VERSION = 1
+_TEXTURE_VERSION = 3  # bump whenever _table_texture changes: cached files are per version
 # Objects count as at rest below these speeds.
 _REST_LIN_M_S = 2e-3
 _REST_ANG_RAD_S = 2e-2
@@ -99,39 +102,62 @@ def _cache_dir(config_dir: str | None) -> Path:
 
 
 def _table_texture(seed: int, size_px: int) -> NDArray[np.uint8]:
-    """A seeded, richly textured table image (H, W, 3) RGB: grain, blotches, speckles, marks."""
+    """A seeded table image (H, W, 3) RGB: grey-washed oak laminate, rich in luma, low in chroma.
+
+    Everything that varies is luma (added equally to R, G and B) on a constant, slightly warm
+    tint, so the texture gives SIFT and cross-correlation plenty to hold on to while a
+    chroma-weighted edge detector (moc.perception.proposals) sees almost nothing: like the
+    original system's table, "a generous amount of visual texture" that is not object-like.
+    """
     rng = np.random.default_rng(seed)
-    img = np.empty((size_px, size_px, 3), dtype=np.float32)
-    img[:] = rng.uniform(0.45, 0.65, 3).astype(np.float32)
-    # Multi-octave value noise: soft blotches at many scales.
-    amp = 0.18
-    for cells in (4, 8, 16, 32, 64, 128, 256):
-        noise = rng.random((cells, cells, 3), dtype=np.float32) - 0.5
-        mono = rng.random((cells, cells, 1), dtype=np.float32) - 0.5
-        layer = 0.4 * noise + 0.6 * mono
-        img += amp * cv2.resize(layer, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
-        amp *= 0.7
-    # Wood-like grain along x: stretched noise.
-    grain = rng.random((size_px // 4, 24), dtype=np.float32) - 0.5
-    img += 0.08 * cv2.resize(grain, (size_px, size_px), interpolation=cv2.INTER_CUBIC)[..., None]
-    canvas = np.clip(img * 255.0, 0, 255).astype(np.uint8)
-    # Sparse marks: ellipses, strokes and small dots in random colours.
-    for _ in range(260):
-        colour = tuple(int(c) for c in rng.integers(20, 236, 3))
-        centre = (int(rng.integers(0, size_px)), int(rng.integers(0, size_px)))
+    size = size_px
+
+    def noise(rows: int, cols: int) -> NDArray[np.float32]:
+        cells = rng.random((rows, cols), dtype=np.float32) - 0.5
+        return np.asarray(cv2.resize(cells, (size, size), interpolation=cv2.INTER_CUBIC))
+
+    # Soft clouding at coarse scales: weak, so it never makes an edge.
+    luma = np.zeros((size, size), dtype=np.float32)
+    amp = 0.06
+    for cells in (3, 6, 12, 24):
+        luma += amp * noise(cells, cells)
+        amp *= 0.75
+    # Wood grain along x: growth rings bent by a slow warp, plus long fibres.
+    yy = np.arange(size, dtype=np.float32)[:, None]  # row = texture y
+    period_px = float(rng.uniform(0.018, 0.03)) * size
+    warp = 2.5 * period_px * noise(6, 3) + 0.6 * period_px * noise(24, 8)
+    phase = (yy + warp) / period_px
+    ring = np.abs(np.sin(np.pi * phase)) ** 8  # thin dark late-wood lines
+    luma -= 0.05 * ring * (0.6 + noise(16, 4))
+    luma += 0.06 * noise(size // 3, 10)  # fibres: stretched fine noise
+    # Pores and flecks (speckled laminate): sparse dark and light dots of 1-3 texels.
+    for sign, density, strength in ((-1.0, 0.012, 0.6), (1.0, 0.004, 0.5)):
+        impulses = (rng.random((size, size), dtype=np.float32) < density).astype(np.float32)
+        dots = cv2.GaussianBlur(impulses, (0, 0), float(rng.uniform(0.6, 0.8)))
+        luma += sign * strength * dots * rng.uniform(0.5, 1.0, (size, size)).astype(np.float32)
+    # Muted marks: faint grey scuffs, rings and wipes (luma only, low contrast, blurred).
+    marks = np.zeros((size, size), dtype=np.float32)
+    for _ in range(120):
+        value = float(rng.uniform(-0.05, 0.05))
+        centre = (int(rng.integers(0, size)), int(rng.integers(0, size)))
         kind = rng.random()
-        if kind < 0.35:
-            axes = (int(rng.integers(3, 28)), int(rng.integers(3, 28)))
-            cv2.ellipse(canvas, centre, axes, float(rng.uniform(0, 180)), 0, 360, colour, -1)
+        if kind < 0.4:
+            end = (centre[0] + int(rng.integers(-120, 120)), centre[1] + int(rng.integers(-40, 40)))
+            cv2.line(marks, centre, end, value, int(rng.integers(1, 4)), cv2.LINE_AA)
         elif kind < 0.7:
-            end = (centre[0] + int(rng.integers(-90, 90)), centre[1] + int(rng.integers(-90, 90)))
-            cv2.line(canvas, centre, end, colour, int(rng.integers(1, 5)), cv2.LINE_AA)
+            radius = int(rng.integers(15, 60))
+            cv2.circle(marks, centre, radius, value, int(rng.integers(1, 3)), cv2.LINE_AA)
         else:
-            cv2.circle(canvas, centre, int(rng.integers(1, 5)), colour, -1, cv2.LINE_AA)
-    blurred = cv2.GaussianBlur(canvas, (0, 0), 1.2)
-    speck = rng.normal(0.0, 10.0, (size_px, size_px, 1)).astype(np.float32)
-    out = np.clip(blurred.astype(np.float32) + speck, 0, 255).astype(np.uint8)
-    return np.asarray(out)
+            axes = (int(rng.integers(10, 70)), int(rng.integers(5, 30)))
+            cv2.ellipse(marks, centre, axes, float(rng.uniform(0, 180)), 0, 360, value, -1)
+    luma += cv2.GaussianBlur(marks, (0, 0), 1.5)
+    luma += rng.normal(0.0, 0.035, (size, size)).astype(np.float32)  # fine grain
+    # Constant warm-grey tint; a trace of chroma noise so the surface is not perfectly grey.
+    base = float(rng.uniform(0.40, 0.48))
+    tint = np.array([0.035, 0.01, -0.03], dtype=np.float32) * float(rng.uniform(0.6, 1.2))
+    rgb = base + tint[None, None, :] + luma[..., None]
+    rgb += rng.normal(0.0, 0.004, (size, size, 3)).astype(np.float32)
+    return np.asarray(np.clip(rgb * 255.0, 0, 255).astype(np.uint8))
 
 
 def table_texture_path(seed: int = 0, cache_dir: str | None = None) -> Path:

@@ -1,0 +1,1 @@
+"""Perception: object proposals, instance detection, registration and grasp proposals."""

@@ -1,0 +1,241 @@
+"""Grasp proposals from a height map: the object's frame and ranked crane grasps (x, y, θ).
+
+The reference system scored crane grasps with four hand-made 3×3 filters on its IR map, one
+per gripper angle θ ∈ {0, π/4, π/2, 3π/4}. Each filter is "2 × centre − the two cells where
+the fingers go", L2-normalised, the diagonal ones further scaled by 0.6 (their finger cells
+are √2 cells away). The reference searched the central 15 × 15 cells of its 21 × 21 grid:
+15 · 15 · 4 = 900 arms scored here (the reference's count of 1764 = 21 · 21 · 4 covers every
+cell of the grid, including the 3-cell border where the fingers would fall off the map).
+
+Sign. The reference filtered a *range* map r (distance from the sensor), took the response
+R and scored μ = (max R − R)/(max R − min R): the most negative response, "object under the
+centre, free space at the fingers", scored highest. Our map is a *height* map h = c − r, so
+the same filter gives −R; the equivalent score is μ = (R_h − min R_h)/(max R_h − min R_h).
+
+Which filter goes with which θ follows the hand frame: the fingers close along hand x =
+(cos θ, sin θ) in the table plane and sit on either side of the grasp point along it; rows of
+the map run along +y and columns along +x (moc.perception.heightmap), so
+θ = 0 → the fingers at (row, col ± 1): [0 0 0; −1 2 −1; 0 0 0];
+θ = π/4 → at (row + 1, col + 1) and (row − 1, col − 1): [−1 0 0; 0 2 0; 0 0 −1];
+θ = π/2 → at (row ± 1, col): [0 −1 0; 0 2 0; 0 −1 0];
+θ = 3π/4 → at (row + 1, col − 1) and (row − 1, col + 1): [0 0 −1; 0 2 0; −1 0 0].
+Prior pseudo-counts for the grasp learner: S = μ, F = 1 − μ.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from moc.errors import ConfigError, NoObjectError
+from moc.model import DepthData, GraspProposal
+from moc.perception.heightmap import HeightMap
+
+__all__ = [
+    "GRASP_ANGLES_RAD",
+    "GraspConfig",
+    "ObjectFrame",
+    "grasp_filters",
+    "grasp_scores",
+    "object_frame",
+    "propose_grasps",
+]
+
+GRASP_ANGLES_RAD: tuple[float, ...] = (0.0, math.pi / 4.0, math.pi / 2.0, 3.0 * math.pi / 4.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GraspConfig:
+    """Parameters of the crane-grasp proposals (defaults: REFERENCE.md "Grasp proposals")."""
+
+    search_cells: int = 15  # central search_cells × search_cells cells are searched
+    diagonal_scale: float = 0.6
+    # Finger cells this many cells from the centre; 1 is the reference's 3×3 filters. 2 (a
+    # 4 cm gap on 1 cm cells) centres grasps on objects up to ~3 cm wide instead of on edges.
+    finger_offset_cells: int = 1
+    min_object_height_m: float = 0.005  # cells above this count as object (object_frame)
+
+    def __post_init__(self) -> None:
+        if self.search_cells < 1:
+            raise ConfigError(f"search_cells must be >= 1, got {self.search_cells}")
+        if self.diagonal_scale <= 0:
+            raise ConfigError(f"diagonal_scale must be > 0, got {self.diagonal_scale}")
+        if self.finger_offset_cells < 1:
+            raise ConfigError(f"finger_offset_cells must be >= 1, got {self.finger_offset_cells}")
+        if self.min_object_height_m < 0:
+            raise ConfigError("min_object_height_m must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObjectFrame:
+    """The object's centre and principal axes on the table, from its height map."""
+
+    centre_xy_m: tuple[float, float]  # centroid of the object cells, table frame
+    major_axis_rad: float  # direction of the major axis from +x, in (-π/2, π/2]
+    extents_m: tuple[float, float]  # size along the major and the minor axis
+
+
+def grasp_filters(config: GraspConfig | None = None) -> NDArray[np.float32]:
+    """The four filters (4, n, n), one per GRASP_ANGLES_RAD entry, normalised and scaled."""
+    cfg = config or GraspConfig()
+    d = cfg.finger_offset_cells
+    n = 2 * d + 1
+    filters = np.zeros((4, n, n), dtype=np.float32)
+    # (row, col) steps from the centre to a finger for θ = 0, π/4, π/2, 3π/4.
+    steps = ((0, 1), (1, 1), (1, 0), (1, -1))
+    for k, (dr, dc) in enumerate(steps):
+        filters[k, d, d] = 2.0
+        filters[k, d + d * dr, d + d * dc] = -1.0
+        filters[k, d - d * dr, d - d * dc] = -1.0
+        filters[k] /= np.linalg.norm(filters[k])
+        if dr != 0 and dc != 0:
+            filters[k] *= cfg.diagonal_scale
+    return filters
+
+
+def _filled(heightmap_m: NDArray[np.floating]) -> NDArray[np.float32]:
+    """NaN cells (no reading) replaced by the mean of their valid 3×3 neighbours, else 0.
+
+    A cell without a reading is far more often a missed reading next to its neighbours than
+    a hole, and filling it with the table level would fake free space for the fingers.
+    """
+    grid = np.asarray(heightmap_m, dtype=np.float32)
+    valid = np.isfinite(grid)
+    if valid.all():
+        return grid.copy()
+    values = np.where(valid, grid, 0.0).astype(np.float32)
+    kernel = np.ones((3, 3), dtype=np.float32)
+    sums = cv2.filter2D(values, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    counts = cv2.filter2D(valid.astype(np.float32), -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    neighbour_mean = np.where(counts > 0, sums / np.maximum(counts, 1.0), 0.0)
+    return np.where(valid, grid, neighbour_mean).astype(np.float32)
+
+
+def _grid(
+    heightmap: HeightMap | DepthData,
+) -> tuple[NDArray[np.float32], float, tuple[float, float]]:
+    grid = np.asarray(heightmap.heightmap_m, dtype=np.float32)
+    if grid.ndim != 2:
+        raise ConfigError(f"heightmap_m must be (H, W), got shape {grid.shape}")
+    return (
+        grid,
+        float(heightmap.cell_m),
+        (float(heightmap.origin_xy_m[0]), float(heightmap.origin_xy_m[1])),
+    )
+
+
+def object_frame(
+    heightmap: HeightMap | DepthData, *, config: GraspConfig | None = None, fine: bool = False
+) -> ObjectFrame:
+    """Centroid and principal axes of the cells higher than config.min_object_height_m.
+
+    fine=True uses a HeightMap's fine (1 mm) map: sub-degree axes where the 1 cm grid's
+    rasterisation costs up to ~2° on a 14 × 5 cm rectangle.
+    """
+    cfg = config or GraspConfig()
+    if fine:
+        if not isinstance(heightmap, HeightMap):
+            raise ConfigError("fine=True needs a HeightMap (DepthData has no fine map)")
+        grid = np.asarray(heightmap.fine_heightmap_m, dtype=np.float32)
+        cell_m, origin = heightmap.fine_cell_m, heightmap.fine_origin_xy_m
+    else:
+        grid, cell_m, origin = _grid(heightmap)
+    with np.errstate(invalid="ignore"):
+        rows, cols = np.nonzero(np.isfinite(grid) & (grid > cfg.min_object_height_m))
+    if rows.size == 0:
+        raise NoObjectError(
+            f"the {grid.shape[0]}x{grid.shape[1]} height map has no cell higher than "
+            f"{cfg.min_object_height_m * 1000:.1f} mm above the table: no object to grasp"
+        )
+    xy = np.stack([origin[0] + cols * cell_m, origin[1] + rows * cell_m], axis=1)
+    centre = xy.mean(axis=0)
+    offsets = xy - centre
+    cov = offsets.T @ offsets / len(xy)
+    eigenvalues, eigenvectors = np.linalg.eigh(cov)
+    major = eigenvectors[:, int(np.argmax(eigenvalues))]
+    angle = math.atan2(float(major[1]), float(major[0]))
+    # An axis has no direction: fold into (-π/2, π/2].
+    if angle <= -math.pi / 2:
+        angle += math.pi
+    elif angle > math.pi / 2:
+        angle -= math.pi
+    axis_major = np.array([math.cos(angle), math.sin(angle)])
+    axis_minor = np.array([-axis_major[1], axis_major[0]])
+    along, across = offsets @ axis_major, offsets @ axis_minor
+    return ObjectFrame(
+        centre_xy_m=(float(centre[0]), float(centre[1])),
+        major_axis_rad=angle,
+        extents_m=(
+            float(along.max() - along.min()) + cell_m,
+            float(across.max() - across.min()) + cell_m,
+        ),
+    )
+
+
+def grasp_scores(
+    heightmap: HeightMap | DepthData, *, config: GraspConfig | None = None
+) -> NDArray[np.float32]:
+    """Filter responses (4, H, W) on the height map, one plane per GRASP_ANGLES_RAD entry.
+
+    Higher = more object under the grasp point and less where the fingers go.
+    """
+    grid, _, _ = _grid(heightmap)
+    filled = _filled(grid)
+    filters = grasp_filters(config)
+    return np.stack(
+        [cv2.filter2D(filled, cv2.CV_32F, f, borderType=cv2.BORDER_REPLICATE) for f in filters]
+    )
+
+
+def propose_grasps(
+    heightmap: HeightMap | DepthData,
+    *,
+    config: GraspConfig | None = None,
+    max_proposals: int | None = None,
+) -> list[GraspProposal]:
+    """Crane grasps over the central search window, best first, with priors S = μ, F = 1 − μ.
+
+    μ = (R − min R)/(max R − min R) over every searched arm (see the module docstring).
+    Equal scores are ordered by distance to the object's centre, so a uniform bar is
+    grasped in its middle. Raises NoObjectError when no cell stands above the table.
+    """
+    cfg = config or GraspConfig()
+    grid, cell_m, origin = _grid(heightmap)
+    frame = object_frame(heightmap, config=cfg)
+    rows, cols = grid.shape
+    if cfg.search_cells > min(rows, cols):
+        raise ConfigError(f"search_cells {cfg.search_cells} exceeds the {rows}x{cols} height map")
+    r0 = (rows - cfg.search_cells) // 2
+    c0 = (cols - cfg.search_cells) // 2
+    window = grasp_scores(heightmap, config=cfg)[
+        :, r0 : r0 + cfg.search_cells, c0 : c0 + cfg.search_cells
+    ]  # (4, S, S)
+    low, high = float(window.min()), float(window.max())
+    span = high - low
+    mu = (window - low) / span if span > 0 else np.full_like(window, 0.5)
+    k_idx, r_idx, c_idx = np.meshgrid(
+        np.arange(4), np.arange(cfg.search_cells), np.arange(cfg.search_cells), indexing="ij"
+    )
+    x_m = origin[0] + (c_idx + c0) * cell_m
+    y_m = origin[1] + (r_idx + r0) * cell_m
+    distance = np.hypot(x_m - frame.centre_xy_m[0], y_m - frame.centre_xy_m[1])
+    # Round so float noise in equal responses does not beat the centre tie-break.
+    order = np.lexsort((distance.ravel(), -np.round(mu.ravel(), 6)))
+    if max_proposals is not None:
+        order = order[: max(0, max_proposals)]
+    mu_flat, x_flat, y_flat, k_flat = mu.ravel(), x_m.ravel(), y_m.ravel(), k_idx.ravel()
+    return [
+        GraspProposal(
+            x_m=float(x_flat[i]),
+            y_m=float(y_flat[i]),
+            theta_rad=GRASP_ANGLES_RAD[int(k_flat[i])],
+            score=float(mu_flat[i]),
+            prior_successes=float(mu_flat[i]),
+            prior_failures=float(1.0 - mu_flat[i]),
+        )
+        for i in order
+    ]
