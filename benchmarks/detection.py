@@ -1,0 +1,357 @@
+"""Detection benchmark: top-1 instance accuracy and query latency on held-out views, N = 10/100/1000.
+
+Objects: every YCB object found (MOC_YCB_DIR, else the six packaged ones), then procedural
+objects proc:0, proc:1, ... Per object, training crops mimic the basic scan (camera 0.40 m
+above the table, 8 yaw gears perturbed ±22.5°, view centres within 7 cm); held-out crops
+come from other positions (within 10 cm), any yaw, heights 0.35-0.45 m, changed lighting and
+the object moved to a new pose on the table. Crops are rendered by moc.sim.views: the wrist
+camera model placed directly (no arm motion simulated), boxes from the projected ground-truth
+bounding box (or the proposal pipeline with --crop proposal). The detector's settings are
+chosen on a separate dev split of held-out views, then scored once on the test split.
+
+    MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/detection.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results" / "detection.json"
+UTENSILS_YCB = ("ycb:030_fork", "ycb:031_spoon", "ycb:032_knife")
+
+_STATE: dict[str, Any] = {}
+
+
+def object_names(count: int) -> list[str]:
+    """YCB objects first (table-setting six first), then procedural seeds 0, 1, ..."""
+    from moc.sim.ycb import available_ycb_objects
+
+    first = ["025_mug", "024_bowl", "029_plate", "030_fork", "031_spoon", "032_knife"]
+    ycb = [f"ycb:{n}" for n in first if n in available_ycb_objects()]
+    ycb += [f"ycb:{n}" for n in available_ycb_objects() if f"ycb:{n}" not in ycb]
+    procs = [f"proc:{i}" for i in range(max(0, count - len(ycb)))]
+    return (ycb + procs)[:count]
+
+
+def _worker_init(crop: str) -> None:
+    from moc.perception.detector import Detector
+    from moc.sim.workcell import SimConfig, Workcell
+
+    _STATE["cell"] = Workcell(SimConfig())
+    _STATE["detector"] = Detector()
+    _STATE["crop"] = crop
+
+
+def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, Any]:
+    """Render and describe one object's training, dev and test views (in a worker)."""
+    from moc.sim import views
+
+    index, name, n_positions, n_dev, n_test, seed, keep_crops = task
+    cell, det, crop = _STATE["cell"], _STATE["detector"], _STATE["crop"]
+    rng = np.random.default_rng([seed, index])
+    t0 = time.perf_counter()
+    xa, ya = float(rng.uniform(-0.04, 0.10)), float(rng.uniform(-0.25, 0.19))
+    inst = cell.add_object(name, x_m=xa, y_m=ya, yaw_rad=float(rng.uniform(-math.pi, math.pi)))
+    out: dict[str, Any] = {"index": index, "name": name, "sources": set(), "errors": 0}
+    try:
+        parts: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+        crops: list[np.ndarray] = []
+
+        def add(split: str, view: views.ObjectView) -> None:
+            counts, hist = det.describe_parts(view.crop)
+            parts.setdefault(split, ([], []))
+            parts[split][0].append(counts.astype(np.uint16))
+            parts[split][1].append(hist)
+            out["sources"].add(view.box_source)
+            if keep_crops and split == "test":
+                crops.append(view.crop)
+
+        pos = cell.object_pose(inst).position_m
+        for pose in views.scan_camera_poses((pos[0], pos[1]), rng, n_positions=n_positions):
+            add("train", views.render_view(cell, inst, pose, crop=crop))
+        # Held out: the object moved to a new pose, new camera poses and lighting.
+        xb, yb = float(rng.uniform(-0.04, 0.10)), float(rng.uniform(-0.25, 0.19))
+        cell.set_object_pose(inst, cell.resting_pose(xb, yb, float(rng.uniform(-math.pi, math.pi))))
+        pos = cell.object_pose(inst).position_m
+        for split, n in (("dev", n_dev), ("test", n_test)):
+            for pose in views.heldout_camera_poses((pos[0], pos[1]), rng, n=n):
+                try:
+                    add(
+                        split,
+                        views.render_view(
+                            cell, inst, pose, light=views.random_lighting(rng), crop=crop
+                        ),
+                    )
+                except Exception:  # a proposal failure is counted, not hidden
+                    out["errors"] += 1
+    finally:
+        cell.remove_object(inst)
+    for split, (counts, hists) in parts.items():
+        out[f"{split}_counts"] = np.stack(counts)
+        out[f"{split}_colours"] = np.stack(hists)
+    out["test_crops"] = crops
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def evaluate(det: Any, vectors: np.ndarray, truth: list[str]) -> tuple[float, list[str]]:
+    """Top-1 accuracy of det on query vectors and the predicted labels."""
+    preds = []
+    for start in range(0, len(vectors), 256):
+        for matches in det.predict_vectors(vectors[start : start + 256], top=1):
+            preds.append(matches[0].label)
+    acc = float(np.mean([p == t for p, t in zip(preds, truth, strict=True)]))
+    return acc, preds
+
+
+def build(config: Any, data: list[dict[str, Any]], views_per_object: int | None) -> Any:
+    """A Detector with config holding every object's (first views_per_object) training views."""
+    from moc.perception.detector import Detector
+
+    det = Detector(config=config)
+    for item in data:
+        counts, cols = item["train_counts"], item["train_colours"]
+        if views_per_object is not None:
+            counts, cols = counts[:views_per_object], cols[:views_per_object]
+        det.add_vectors(item["name"], det.combine(counts, cols))
+    return det
+
+
+def queries(det: Any, data: list[dict[str, Any]], split: str) -> tuple[np.ndarray, list[str]]:
+    """Query vectors and true labels of a split."""
+    vecs, truth = [], []
+    for item in data:
+        if f"{split}_counts" in item:
+            vecs.append(det.combine(item[f"{split}_counts"], item[f"{split}_colours"]))
+            truth += [item["name"]] * len(item[f"{split}_counts"])
+    return np.concatenate(vecs), truth
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print a table, write benchmarks/results/detection.json."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="N = 10 and 40, few views")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--crop", choices=("truth", "proposal", "auto"), default="truth")
+    parser.add_argument(
+        "--large-positions",
+        type=int,
+        default=2,
+        help="scan positions (x 8 gears) per object beyond the first 100",
+    )
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+
+    from moc.perception.detector import DetectorConfig
+    from moc.sim.procedural import procedural_category
+
+    sizes = (10, 40) if args.quick else (10, 100, 1000)
+    full_n = 40 if args.quick else 100  # objects scanned with the full 144 views
+    full_positions = 6 if args.quick else 18
+    n_test_full, n_dev_full = (3, 2) if args.quick else (5, 2)
+    names = object_names(max(sizes))
+    tasks = []
+    for i, name in enumerate(names):
+        full = i < full_n
+        tasks.append(
+            (
+                i,
+                name,
+                full_positions if full else args.large_positions,
+                n_dev_full if full else 0,
+                n_test_full if full else 2,
+                args.seed,
+                i < full_n,
+            )
+        )
+    wall0 = time.perf_counter()
+    data: list[dict[str, Any]] = []
+    # One BLAS/OpenMP thread per worker: the workers already use every core.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(args.workers, initializer=_worker_init, initargs=(args.crop,)) as pool:
+        for item in pool.imap(render_object, tasks, chunksize=1):
+            data.append(item)
+            done = len(data)
+            if done % 10 == 0 or done == len(tasks):
+                rate = done / (time.perf_counter() - wall0)
+                print(
+                    f"\r  rendered {done}/{len(tasks)} objects ({rate:.2f}/s)",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    print(file=sys.stderr)
+    render_s = time.perf_counter() - wall0
+    data.sort(key=lambda d: d["index"])
+    sources = sorted(set().union(*(d["sources"] for d in data)))
+    proposal_errors = sum(d["errors"] for d in data)
+
+    # --- choose settings on the dev split at N = full_n (never on the test split)
+    dev_data = data[:full_n]
+    sweep = []
+    for norm in ("sqrt_l2", "l2", "l1"):
+        for w in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0):
+            cfg = DetectorConfig(bow_norm=norm, colour_weight=w)
+            det = build(cfg, dev_data, None)
+            vecs, truth = queries(det, dev_data, "dev")
+            acc, _ = evaluate(det, vecs, truth)
+            sweep.append({"bow_norm": norm, "colour_weight": w, "dev_top1": round(acc, 4)})
+    candidates = [s for s in sweep if 0.0 < s["colour_weight"] < 1.0]
+    best = max(candidates, key=lambda s: (s["dev_top1"], -abs(s["colour_weight"] - 0.3)))
+    chosen = DetectorConfig(bow_norm=best["bow_norm"], colour_weight=best["colour_weight"])
+
+    # --- score on the test split
+    rows = []
+    per_n: dict[int, dict[str, Any]] = {}
+    for n in sizes:
+        subset = data[:n]
+        vpo = None if n <= full_n else args.large_positions * 8
+        det = build(chosen, subset, vpo)
+        vecs, truth = queries(det, subset, "test")
+        acc, preds = evaluate(det, vecs, truth)
+        colour_only = build(replace(chosen, colour_weight=1.0), subset, vpo)
+        acc_col, _ = evaluate(colour_only, *queries(colour_only, subset, "test"))
+        bow_only = build(replace(chosen, colour_weight=0.0), subset, vpo)
+        acc_bow, _ = evaluate(bow_only, *queries(bow_only, subset, "test"))
+        # End-to-end query latency (describe + kNN) on real crops, in this process.
+        crops = [c for d in subset for c in d["test_crops"]][:300]
+        lat = []
+        for c in crops:
+            t = time.perf_counter()
+            det.predict(c, top=5)
+            lat.append((time.perf_counter() - t) * 1000)
+        knn = []
+        for v in vecs[:300]:
+            t = time.perf_counter()
+            det.predict_vectors(v[None, :], top=5)
+            knn.append((time.perf_counter() - t) * 1000)
+        per_n[n] = {
+            "objects": n,
+            "train_vectors": len(det),
+            "train_views_per_object": vpo or full_positions * 8,
+            "queries": len(truth),
+            "top1": round(acc, 4),
+            "top1_colour_only": round(acc_col, 4),
+            "top1_bow_only": round(acc_bow, 4),
+            "latency_p50_ms": round(float(np.percentile(lat, 50)), 2),
+            "latency_p95_ms": round(float(np.percentile(lat, 95)), 2),
+            "knn_p50_ms": round(float(np.percentile(knn, 50)), 3),
+            "knn_p95_ms": round(float(np.percentile(knn, 95)), 3),
+            "latency_queries": len(lat),
+        }
+        per_n[n]["_preds"] = (truth, preds)
+        rows.append(per_n[n])
+
+    # --- the shiny utensils: confusion at N = full_n
+    truth, preds = per_n[full_n].pop("_preds")
+    for n in sizes:
+        per_n[n].pop("_preds", None)
+    utensils = [u for u in UTENSILS_YCB if u in names[:full_n]]
+    utensils += [
+        nm
+        for nm in names[:full_n]
+        if nm.startswith("proc:") and procedural_category(int(nm[5:])) == "utensil"
+    ]
+    confusion: dict[str, dict[str, int]] = {}
+    for t, p in zip(truth, preds, strict=True):
+        if t in utensils:
+            row = confusion.setdefault(t, {})
+            key = p if p in utensils else "other"
+            row[key] = row.get(key, 0) + 1
+    utensil_acc = sum(row.get(t, 0) for t, row in confusion.items()) / max(
+        1, sum(sum(r.values()) for r in confusion.values())
+    )
+
+    summary = {
+        "top1_n10": per_n[10]["top1"],
+        "top1_n100": per_n[100]["top1"] if 100 in per_n else None,
+        "top1_n1000": per_n[1000]["top1"] if 1000 in per_n else None,
+        "latency_p50_ms_n100": per_n[100]["latency_p50_ms"] if 100 in per_n else None,
+        "latency_p95_ms_n100": per_n[100]["latency_p95_ms"] if 100 in per_n else None,
+        "baseline_colour_only_top1_n100": per_n[full_n]["top1_colour_only"],
+        "top1_ratio_vs_colour_only_n100": round(
+            per_n[full_n]["top1"] / max(1e-9, per_n[full_n]["top1_colour_only"]), 3
+        ),
+        "utensil_top1": round(utensil_acc, 4),
+    }
+    if args.quick:
+        summary["top1_n40"] = per_n[40]["top1"]
+    result = {
+        "summary": summary,
+        "quick": args.quick,
+        "seed": args.seed,
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+        },
+        "settings": {
+            "detector": {k: getattr(chosen, k) for k in chosen.__dataclass_fields__},
+            "chosen_on": f"dev split (held-out views not in the test split), N = {full_n}",
+            "vocabulary": "shipped generic vocabulary (moc/assets/vocabulary), never retrained",
+            "objects": {
+                "ycb": sum(n.startswith("ycb:") for n in names),
+                "procedural": sum(n.startswith("proc:") for n in names),
+            },
+            "train_views": f"first {full_n} objects: {full_positions * 8} scan views each; "
+            f"beyond: {args.large_positions * 8} (fewer for time; the N = 1000 "
+            f"index uses {args.large_positions * 8} views for every object)",
+            "test_views": f"first {full_n} objects: {n_test_full} each (+{n_dev_full} dev); beyond: 2",
+            "rendering": "views rendered by moc.sim.views: the wrist camera model at a given "
+            "table_T_camera, no arm motion simulated; full 640x400 frames (a small "
+            "window measured only ~1.3x faster here: the shadow pass dominates)",
+            "crop_boxes": sources,
+            "crop_box_note": "truth = projected ground-truth bounding box of the object (fallback); "
+            "proposal = moc.perception.proposals.single_object",
+            "proposal_errors": proposal_errors,
+            "heldout": "object moved to a new pose; camera any yaw, within 10 cm, height 0.35-0.45 m; "
+            "random lighting (moc.sim.views.random_lighting)",
+            "render_and_describe_s": round(render_s, 1),
+            "workers": args.workers,
+        },
+        "baseline": "colour-histogram-only kNN (same k, same crops) measured in the same run; "
+        "also BoW-only",
+        "per_n": [per_n[n] for n in sizes],
+        "dev_sweep": sweep,
+        "utensils": {"labels": utensils, "confusion_n": full_n, "confusion": confusion},
+        "wall_time_s": round(time.perf_counter() - wall0, 1),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+    print(
+        f"{'N':>5} {'train':>7} {'queries':>7} {'top1':>6} {'colour':>6} {'bow':>6} "
+        f"{'p50 ms':>7} {'p95 ms':>7} {'knn p50':>8}"
+    )
+    for r in rows:
+        print(
+            f"{r['objects']:>5} {r['train_vectors']:>7} {r['queries']:>7} {r['top1']:>6.3f} "
+            f"{r['top1_colour_only']:>6.3f} {r['top1_bow_only']:>6.3f} {r['latency_p50_ms']:>7.1f} "
+            f"{r['latency_p95_ms']:>7.1f} {r['knn_p50_ms']:>8.2f}"
+        )
+    print(
+        f"chosen: bow_norm={chosen.bow_norm} colour_weight={chosen.colour_weight} (dev top1 {best['dev_top1']})"
+    )
+    print(f"utensils (N={full_n}): top1 {utensil_acc:.3f}; confusion {json.dumps(confusion)}")
+    print(f"crop boxes: {', '.join(sources)}; wall {result['wall_time_s']} s -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,142 @@
+"""The vocabulary and the kNN instance detector on small synthetic object images."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from moc.errors import ConfigError
+from moc.perception.detector import Detector, DetectorConfig
+from moc.perception.vocabulary import Vocabulary, load_default_vocabulary
+
+
+def _object_texture(seed: int) -> np.ndarray:
+    """A seeded 'object' (90, 120, 3): coloured base with ellipses, lines and letters."""
+    rng = np.random.default_rng([seed, 77])
+    img = np.empty((90, 120, 3), np.uint8)
+    img[:] = rng.integers(30, 230, 3)
+    for _ in range(8):
+        colour = tuple(int(c) for c in rng.integers(0, 256, 3))
+        centre = (int(rng.integers(0, 120)), int(rng.integers(0, 90)))
+        axes = (int(rng.integers(4, 25)), int(rng.integers(4, 25)))
+        cv2.ellipse(img, centre, axes, float(rng.uniform(0, 180)), 0, 360, colour, -1)
+    for _ in range(3):
+        colour = tuple(int(c) for c in rng.integers(0, 256, 3))
+        p0 = (int(rng.integers(0, 120)), int(rng.integers(0, 90)))
+        p1 = (int(rng.integers(0, 120)), int(rng.integers(0, 90)))
+        cv2.line(img, p0, p1, colour, int(rng.integers(1, 4)))
+    word = "".join(chr(65 + int(i)) for i in rng.integers(0, 26, 3))
+    cv2.putText(img, word, (10, 60), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2)
+    return img
+
+
+def _view(obj: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The object rotated, scaled ±8%, brightness-changed, on a noisy grey background."""
+    size = 140
+    canvas = rng.normal(128, 25, (size, size, 3)).clip(0, 255).astype(np.uint8)
+    angle = float(rng.uniform(0, 360))
+    scale = float(rng.uniform(0.92, 1.08))
+    h, w = obj.shape[:2]
+    matrix = cv2.getRotationMatrix2D((w / 2, h / 2), angle, scale)
+    matrix[:, 2] += (size / 2 - w / 2 + rng.uniform(-5, 5), size / 2 - h / 2 + rng.uniform(-5, 5))
+    warped = cv2.warpAffine(obj, matrix, (size, size))
+    mask = cv2.warpAffine(np.full((h, w), 255, np.uint8), matrix, (size, size)) > 0
+    canvas[mask] = warped[mask]
+    gain = float(rng.uniform(0.8, 1.2))
+    return np.clip(canvas.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def views() -> dict[str, list[np.ndarray]]:
+    rng = np.random.default_rng(3)
+    return {f"obj{i}": [_view(_object_texture(i), rng) for _ in range(14)] for i in range(6)}
+
+
+def test_default_vocabulary_loads_and_assigns_nearest_word() -> None:
+    vocab = load_default_vocabulary()
+    assert vocab.size == 1000 and vocab.centres.shape == (1000, 128)
+    desc = np.random.default_rng(0).uniform(0, 60, (300, 128)).astype(np.float32)
+    brute = np.argmin(((desc[:, None, :] - vocab.centres[None]) ** 2).sum(-1), axis=1)
+    assert np.array_equal(vocab.assign(desc), brute)
+    assert vocab.histogram(desc).sum() == 300
+
+
+def test_vocabulary_rejects_bad_centres(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ConfigError):
+        Vocabulary(np.zeros((10, 64)))
+    with pytest.raises(Exception, match="missing"):
+        Vocabulary.load(tmp_path / "nope.npy")
+
+
+def test_detector_picks_the_right_object(views: dict[str, list[np.ndarray]]) -> None:
+    det = Detector()
+    det.fit({label: crops[:10] for label, crops in views.items() if label != "obj5"})
+    correct = 0
+    total = 0
+    for label, crops in views.items():
+        if label == "obj5":
+            continue
+        for crop in crops[10:]:
+            matches = det.predict(crop, top=3)
+            assert len(matches) == 3
+            assert all(0.0 <= m.score <= 1.0 for m in matches)
+            assert [m.score for m in matches] == sorted((m.score for m in matches), reverse=True)
+            assert sum(m.votes for m in matches) <= det.config.k
+            correct += matches[0].label == label
+            total += 1
+    assert correct / total >= 0.9
+
+
+def test_incremental_add_and_remove(views: dict[str, list[np.ndarray]]) -> None:
+    det = Detector()
+    for label in ("obj0", "obj1", "obj2", "obj3"):
+        det.add_object(label, views[label][:10])
+    queries = [c for label in ("obj0", "obj1", "obj2", "obj3") for c in views[label][10:]]
+    before = [det.predict(c, top=1)[0].label for c in queries]
+    rows_before = {label: det.vectors(label) for label in det.labels}
+    det.add_vectors("obj5", np.stack([det.describe(c) for c in views["obj5"][:10]]))
+    assert det.labels == ["obj0", "obj1", "obj2", "obj3", "obj5"]
+    for label, rows in rows_before.items():  # nothing else was refit
+        assert np.array_equal(det.vectors(label), rows)
+    after = [det.predict(c, top=1)[0].label for c in queries]
+    assert after == before
+    assert det.predict(views["obj5"][12], top=1)[0].label == "obj5"
+    det.remove_object("obj5")
+    assert "obj5" not in det.labels and len(det) == 40
+    assert all(m.label != "obj5" for c in views["obj5"][10:] for m in det.predict(c, top=4))
+    assert [det.predict(c, top=1)[0].label for c in queries] == before
+
+
+def test_bad_input_gives_clear_errors(views: dict[str, list[np.ndarray]]) -> None:
+    det = Detector()
+    with pytest.raises(ConfigError, match="knows no objects"):
+        det.predict(views["obj0"][0])
+    with pytest.raises(ConfigError, match="at least one"):
+        det.fit({})
+    with pytest.raises(ConfigError, match="at least one crop"):
+        det.add_object("x", [])
+    det.add_object("obj0", views["obj0"][:2])
+    with pytest.raises(ConfigError, match="too small"):
+        det.predict(np.zeros((6, 6, 3), np.uint8))
+    with pytest.raises(ConfigError, match="uint8"):
+        det.predict(views["obj0"][0].astype(np.float32))
+    with pytest.raises(ConfigError, match=r"\(n >= 1, 1256\)"):
+        det.add_vectors("y", np.zeros((3, 10), np.float32))
+    with pytest.raises(ConfigError, match="unknown object label 'nope'; known: obj0"):
+        det.remove_object("nope")
+    with pytest.raises(ConfigError, match="colour_weight"):
+        DetectorConfig(colour_weight=1.5)
+    with pytest.raises(ConfigError, match="sqrt_l2"):
+        DetectorConfig(bow_norm="tf")
+
+
+def test_vectors_are_unit_norm_and_weighted() -> None:
+    det = Detector(config=DetectorConfig(colour_weight=0.25))
+    v = det.describe(_object_texture(1))
+    assert v.shape == (det.dim,) and v.dtype == np.float32
+    assert float(np.linalg.norm(v)) == pytest.approx(1.0, abs=1e-5)
+    assert float(np.linalg.norm(v[1000:]) ** 2) == pytest.approx(0.25, abs=1e-5)
+    assert math.isclose(float(v @ v), 1.0, abs_tol=1e-5)
