@@ -72,3 +72,15 @@ class GripResult:
     width_m: float
     holding: bool
     force_n: float = 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class RangeSample:
+    """One IR range reading taken while moving: the sensor pose, the reading, the robot time.
+
+    The beam leaves table_T_range's origin along its +z axis; range_m is None out of range.
+    """
+
+    table_T_range: Pose
+    range_m: float | None
+    robot_time_s: float

@@ -6,7 +6,7 @@ from typing import Protocol, runtime_checkable
 
 from moc.geometry import Pose
 from moc.robot.clock import Clock
-from moc.types import CameraIntrinsics, GripResult, Image
+from moc.types import CameraIntrinsics, GripResult, Image, RangeSample
 
 
 @runtime_checkable
@@ -37,6 +37,16 @@ class Robot(Protocol):
 
     def range_m(self) -> float | None:
         """The wrist range sensor's reading in metres, None when out of range."""
+        ...
+
+    def sweep_range(
+        self, table_T_hand_goal: Pose, *, speed: float = 1.0, rate_hz: float = 30.0
+    ) -> list[RangeSample]:
+        """Move the hand in a straight line to a pose, streaming range readings at rate_hz.
+
+        Robot time is the move's time (no stop per reading), as with a range topic read while
+        the arm moves; raises UnreachableError if no straight line reaches the goal.
+        """
         ...
 
     def open_gripper(self) -> None:

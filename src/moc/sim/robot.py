@@ -13,7 +13,7 @@ from moc.robot.clock import Clock, TimeModel, joint_move_time_s
 from moc.sim import baxter
 from moc.sim.ik import IKSolver
 from moc.sim.workcell import SimConfig, Workcell
-from moc.types import CameraIntrinsics, GripResult, Image
+from moc.types import CameraIntrinsics, GripResult, Image, RangeSample
 
 # Where the arm starts: a crane pose over the middle of the workspace.
 HOME_POSE = crane_pose(0.0, 0.0, 0.40, 0.0)
@@ -26,6 +26,25 @@ _JOINT_STEP_RAD = 0.02
 _MAX_WAYPOINT_JUMP_RAD = 0.3
 # The gripper reports holding when the fingers stop this much short of fully closed.
 HOLDING_MARGIN_M = 0.001
+
+
+def profile_fraction(t_s: float, duration_s: float, ramp_s: float) -> float:
+    """Fraction of a move done at t_s under the symmetric trapezoid of joint_move_time_s.
+
+    ramp_s is the acceleration time; moves shorter than two ramps follow a triangle.
+    """
+    if duration_s <= 0.0:
+        return 1.0
+    t = min(max(t_s, 0.0), duration_s)
+    ramp = min(ramp_s, duration_s / 2.0)
+    if ramp <= 0.0:
+        return t / duration_s
+    v_max = 1.0 / (duration_s - ramp)  # the area under the velocity profile is 1
+    if t < ramp:
+        return 0.5 * v_max * t * t / ramp
+    if t <= duration_s - ramp:
+        return 0.5 * v_max * ramp + v_max * (t - ramp)
+    return 1.0 - 0.5 * v_max * (duration_s - t) ** 2 / ramp
 
 
 def path_travel_rad(path_q: list[FloatArray]) -> FloatArray:
@@ -192,6 +211,87 @@ class SimRobot:
         if true_m is None or not cfg.range_min_m <= true_m <= cfg.range_max_m:
             return None
         return float(true_m + self._noise.normal(0.0, cfg.range_noise_sigma_m))
+
+    def _noisy_range(self, true_m: float | None) -> float | None:
+        cfg = self.config
+        if true_m is None or not cfg.range_min_m <= true_m <= cfg.range_max_m:
+            return None
+        return float(true_m + self._noise.normal(0.0, cfg.range_noise_sigma_m))
+
+    def _sweep_reconfigure(self, start: Pose, goal: Pose) -> list[FloatArray] | None:
+        """Joint-move to another IK branch at start from which a straight line reaches goal."""
+        wc = self.workcell
+        q0 = wc.arm_q()
+        for seed in baxter.CRANE_SEEDS_RAD:
+            try:
+                q_start = self.ik.solve(start, seed=np.asarray(seed), restarts=False)
+            except UnreachableError:
+                continue
+            path = self._straight_path(q_start, start, goal)
+            if path is None:
+                continue
+            steps = max(1, math.ceil(float(np.max(np.abs(q_start - q0))) / _JOINT_STEP_RAD))
+            joint_path = [q0 + (q_start - q0) * (i / steps) for i in range(steps + 1)]
+            wc.check_path(joint_path, f"reconfigure at {start} for a range sweep")
+            self.clock.advance(
+                joint_move_time_s(
+                    path_travel_rad(joint_path), baxter.JOINT_MAX_SPEED_RAD_S, self.time_model
+                )
+            )
+            wc.set_arm_q(q_start)
+            return path
+        return None
+
+    def sweep_range(
+        self, table_T_hand_goal: Pose, *, speed: float = 1.0, rate_hz: float = 30.0
+    ) -> list[RangeSample]:
+        """Move the hand in a straight line to a pose, streaming range readings at rate_hz.
+
+        Readings are taken along the kinematic path at the times the arm's speed profile
+        puts the hand there; robot time is the move's time, with no stop per reading.
+        """
+        if not 0.0 < rate_hz <= 1000.0:
+            raise ConfigError(f"rate_hz must be in (0, 1000], got {rate_hz}")
+        wc = self.workcell
+        q0 = wc.arm_q()
+        start = wc.hand_pose()
+        self.ik.solve(table_T_hand_goal, seed=q0)  # unreachable goals fail here, by name
+        path = self._straight_path(q0, start, table_T_hand_goal)
+        if path is None:
+            # The arm's current branch cannot follow the line: reconfigure at the start
+            # pose (an ordinary joint move, charged) to a branch that can.
+            path = self._sweep_reconfigure(start, table_T_hand_goal)
+        if path is None:
+            raise UnreachableError(
+                f"no straight hand line from {start} to {table_T_hand_goal} for a range sweep"
+            )
+        duration = joint_move_time_s(
+            path_travel_rad(path), baxter.JOINT_MAX_SPEED_RAD_S, self.time_model, speed=speed
+        )
+        wc.check_path(path, f"sweep_range to {table_T_hand_goal}")
+        motion_s = max(0.0, duration - self.time_model.settle_time_s)
+        t0 = self.clock.now_s
+        waypoints = np.asarray(path)
+        last = len(waypoints) - 1
+        samples: list[RangeSample] = []
+        for k in range(math.floor(motion_s * rate_hz) + 1):
+            t_s = k / rate_hz
+            s = profile_fraction(t_s, motion_s, self.time_model.accel_time_s) * last
+            i = min(int(s), last - 1) if last > 0 else 0
+            frac = s - i
+            q = waypoints[i] if last == 0 else (1 - frac) * waypoints[i] + frac * waypoints[i + 1]
+            wc.set_arm_q(q)
+            samples.append(
+                RangeSample(
+                    table_T_range=wc.hand_pose() @ baxter.hand_T_range,
+                    range_m=self._noisy_range(wc.range_true_m()),
+                    robot_time_s=t0 + t_s,
+                )
+            )
+        self.last_path_q = path
+        wc.set_arm_q(path[-1])
+        self.clock.advance(duration)
+        return samples
 
     def open_gripper(self) -> None:
         """Open the gripper fully (physics runs, so a held object drops)."""

@@ -1,0 +1,373 @@
+"""Localization benchmark: position and yaw error after visual servoing, ≥ 30 objects × 10 placements.
+
+Per object (YCB from $MOC_YCB_DIR when set, else the packaged six, plus procedural objects):
+the operator puts it at a scan spot; the robot takes 4 registration crops with the camera
+straight over the spot at camera heights 0.255..0.655 m (as the scan does) and reads the IR
+sensor once over it for the object's top (to pick a safe servo height). Then, 10 times, the
+operator places the object at a random pose in the workspace (uniform x, y, yaw) and the
+robot servos starting with the hand over the operator's mark plus a uniform random offset of
+up to START_RADIUS_M (a stand-in for an object proposal's centre). Errors are scored against
+the simulator's ground truth of the registered frame's motion (never used by the robot).
+
+Baselines in the same run, on the same images:
+- single-shot: the estimate after the first view, without servoing;
+- reference search: the reference's 37 rotations × 3 scales (step 1.02), integer peaks,
+  run on the final servo view; plus ablations on that view (no sub-pixel refinement,
+  72 coarse rotations, square support).
+
+Usage: MUJOCO_GL=egl PYTHONPATH=src python benchmarks/localization.py [--quick] [--seed N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from moc.errors import LocalizationError, MocError
+from moc.geometry import Pose, crane_pose
+from moc.perception.registration import (
+    Localizer,
+    RegistrationConfig,
+    make_registration_crop,
+    registered_frame,
+)
+from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M, hand_T_camera, hand_T_range
+from moc.sim.robot import SimRobot
+from moc.sim.workcell import SimConfig
+from moc.sim.ycb import available_ycb_objects
+from moc.tasks.servo import hand_pose_for_camera, servo_to_object
+
+RESULTS = Path(__file__).resolve().parent / "results" / "localization.json"
+SCAN_XY_M = (0.03, -0.03)
+CAMERA_HEIGHTS_M = tuple(float(h) for h in np.linspace(0.255, 0.655, 4))
+START_RADIUS_M = 0.03
+CLEARANCE_M = 0.04  # hand above the object's top while servoing
+MARGIN_M = 0.03  # placements stay this far inside WORKSPACE
+
+ABLATIONS: dict[str, RegistrationConfig] = {
+    "ours": RegistrationConfig(),
+    "no_subpixel": RegistrationConfig(subpixel=False),
+    "coarse_72": RegistrationConfig(coarse_rotations=72),
+    "square_support": RegistrationConfig(support="square"),
+    "reference_37x3": RegistrationConfig(
+        search="exhaustive", coarse_rotations=37, subpixel=False, support="circle"
+    ),
+}
+
+
+def planar(pose: Pose) -> tuple[float, float, float]:
+    """(x, y, yaw) of a pose's x axis projected on the table."""
+    x_axis = pose.rotation[:, 0]
+    return float(pose.position_m[0]), float(pose.position_m[1]), math.atan2(x_axis[1], x_axis[0])
+
+
+def errors(est: Pose, truth: Pose) -> tuple[float, float]:
+    """(position error mm, yaw error deg) in the table plane."""
+    ex, ey, eth = planar(est)
+    tx, ty, tth = planar(truth)
+    return 1000 * math.hypot(ex - tx, ey - ty), math.degrees(
+        abs(math.remainder(eth - tth, 2 * math.pi))
+    )
+
+
+IR_HAND_Z_M = 0.40  # hand height for the IR reading over the scan spot
+IR_MAX_M = 0.4  # the sensor's range (moc.sim.baxter.RANGE_MAX_M)
+
+
+def ir_origin_z_m() -> float:
+    """Height of the IR sensor's origin with the hand at IR_HAND_Z_M in a crane pose."""
+    return IR_HAND_Z_M + float(
+        (crane_pose(0.0, 0.0, 0.0, 0.0).rotation @ hand_T_range.position_m)[2]
+    )
+
+
+def object_top_m(robot: SimRobot) -> float | None:
+    """Object top height from IR readings with the range sensor over the scan spot."""
+    hand_z = IR_HAND_Z_M
+    yaw = 0.0
+    probe = crane_pose(0.0, 0.0, 0.0, yaw)
+    off = probe.rotation @ hand_T_range.position_m
+    robot.move_hand(crane_pose(SCAN_XY_M[0] - off[0], SCAN_XY_M[1] - off[1], hand_z, yaw))
+    readings = [r for r in (robot.range_m() for _ in range(5)) if r is not None]
+    if not readings:
+        return None
+    origin_z = hand_z + float(off[2])
+    return origin_z - float(np.median(readings))
+
+
+def objects(quick: bool, seed: int) -> list[str]:
+    """The benchmark's objects: all available YCB objects plus procedural ones."""
+    ycb = [f"ycb:{name}" for name in available_ycb_objects()]
+    n_proc = max(0, 30 - len(ycb)) + 6
+    procs = [f"proc:{seed * 1000 + k}" for k in range(n_proc)]
+    names = ycb + procs
+    if quick:
+        names = names[:4] + procs[:2]
+    return names
+
+
+def run(args: argparse.Namespace) -> dict[str, object]:
+    """Run the benchmark; returns the results document."""
+    rng = np.random.default_rng(args.seed)
+    robot = SimRobot(SimConfig(seed=args.seed, cache_dir=args.cache_dir))
+    names = objects(args.quick, args.seed)
+    placements = 3 if args.quick else args.placements
+    localizers = {k: Localizer(c) for k, c in ABLATIONS.items()}
+    rows: list[dict[str, object]] = []
+    per_object: list[dict[str, object]] = []
+    wall0 = time.perf_counter()
+    for name in names:
+        t_obj = time.perf_counter()
+        robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
+        inst = robot.operator.instance(name)
+        # The IR reading first: a camera height whose hand would hit the object is skipped
+        # (a tall box knocked over by the lowest view would ruin the scan).
+        top = object_top_m(robot)
+        # No reading: nothing within the sensor's 0.4 m of its origin, so the top is lower.
+        top_used = (ir_origin_z_m() - IR_MAX_M) if top is None else top
+        safe = [h for h in CAMERA_HEIGHTS_M if h - 0.105 >= top_used + CLEARANCE_M]
+        safe = safe or [CAMERA_HEIGHTS_M[-1]]
+        crops = []
+        for h in safe:
+            robot.move_hand(
+                hand_pose_for_camera(
+                    hand_T_camera,
+                    x_m=SCAN_XY_M[0],
+                    y_m=SCAN_XY_M[1],
+                    camera_z_m=h,
+                    camera_x_yaw_rad=math.pi,
+                )
+            )
+            crops.append(make_registration_crop(robot.camera(), table_z_m=0.0))
+        scan_T_object = robot.workcell.object_pose(inst)
+        # Servo at the lowest safe height: the finest template that the hand can reach.
+        servo_h = min(safe[0], WORKSPACE_MAX_HAND_Z_M + 0.105)
+        obj_rows = []
+        for p in range(placements):
+            x = float(rng.uniform(WORKSPACE.x_min_m + MARGIN_M, WORKSPACE.x_max_m - MARGIN_M))
+            y = float(rng.uniform(WORKSPACE.y_min_m + MARGIN_M, WORKSPACE.y_max_m - MARGIN_M))
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+            r = START_RADIUS_M * math.sqrt(float(rng.uniform()))
+            a = float(rng.uniform(-math.pi, math.pi))
+            start = (x + r * math.cos(a), y + r * math.sin(a))
+            now_T_object = robot.workcell.object_pose(inst)
+            row: dict[str, object] = {
+                "object": name,
+                "placement": p,
+                "x_m": x,
+                "y_m": y,
+                "yaw_deg": math.degrees(yaw),
+                "servo_height_m": servo_h,
+            }
+            try:
+                t0 = time.perf_counter()
+                res = servo_to_object(
+                    robot,
+                    crops,
+                    start_xy_m=start,
+                    yaw_rad=0.0,
+                    height_m=servo_h,
+                    localizer=localizers["ours"],
+                )
+                wall = time.perf_counter() - t0
+            except MocError as exc:
+                row.update(failed=f"{type(exc).__name__}: {exc}")
+                rows.append(row)
+                obj_rows.append(row)
+                continue
+            k = res.registration.template_index
+            truth = now_T_object @ scan_T_object.inverse() @ registered_frame(crops[k])
+            pos, yaw_err = errors(res.table_T_object, truth)
+            pos1, yaw1 = errors(res.estimates[0], truth)
+            row.update(
+                pos_err_mm=pos,
+                yaw_err_deg=yaw_err,
+                iterations=res.iterations,
+                converged=res.converged,
+                score=res.registration.score,
+                single_shot_pos_err_mm=pos1,
+                single_shot_yaw_err_deg=yaw1,
+                robot_time_s=res.robot_time_s,
+                wall_time_s=wall,
+            )
+            # Ablations on the final view (camera straight over the object).
+            final_image = robot.camera()
+            for key, loc in localizers.items():
+                t1 = time.perf_counter()
+                try:
+                    reg = loc.locate(final_image, [crops[k]])
+                    pe, ye = errors(reg.table_T_object(), truth)
+                except LocalizationError:
+                    pe, ye = float("nan"), float("nan")
+                row[f"final_view_{key}"] = {
+                    "pos_err_mm": pe,
+                    "yaw_err_deg": ye,
+                    "ms": 1000 * (time.perf_counter() - t1),
+                }
+            rows.append(row)
+            obj_rows.append(row)
+        ok = [rw for rw in obj_rows if "pos_err_mm" in rw]
+        summary_obj = {
+            "object": name,
+            "top_m": top,
+            "templates": len(crops),
+            "servo_camera_height_m": servo_h,
+            "placements": len(obj_rows),
+            "failures": len(obj_rows) - len(ok),
+            "pos_err_mm_median": float(np.median([rw["pos_err_mm"] for rw in ok])) if ok else None,
+            "pos_err_mm_max": float(np.max([rw["pos_err_mm"] for rw in ok])) if ok else None,
+            "yaw_err_deg_median": float(np.median([rw["yaw_err_deg"] for rw in ok]))
+            if ok
+            else None,
+            "yaw_err_deg_max": float(np.max([rw["yaw_err_deg"] for rw in ok])) if ok else None,
+            "iterations_median": float(np.median([rw["iterations"] for rw in ok])) if ok else None,
+        }
+        per_object.append(summary_obj)
+        print(
+            f"{name:28s} top {f'{top:.3f}' if top is not None else '  -  '} "
+            f"h {servo_h:.3f}  pos med {summary_obj['pos_err_mm_median'] or float('nan'):6.2f} "
+            f"max {summary_obj['pos_err_mm_max'] or float('nan'):6.2f} mm  yaw med "
+            f"{summary_obj['yaw_err_deg_median'] or float('nan'):6.2f} max "
+            f"{summary_obj['yaw_err_deg_max'] or float('nan'):7.2f} deg  it "
+            f"{summary_obj['iterations_median']}  fail {summary_obj['failures']}  "
+            f"({time.perf_counter() - t_obj:.0f} s)",
+            flush=True,
+        )
+        robot.workcell.remove_object(inst)
+    robot.workcell.close()
+    return assemble(rows, per_object, names, args, time.perf_counter() - wall0)
+
+
+def pct(values: list[float], q: float) -> float | None:
+    """Percentile of finite values, None when empty."""
+    arr = np.asarray([v for v in values if math.isfinite(v)])
+    return float(np.percentile(arr, q)) if arr.size else None
+
+
+def assemble(
+    rows: list[dict[str, object]],
+    per_object: list[dict[str, object]],
+    names: list[str],
+    args: argparse.Namespace,
+    wall_s: float,
+) -> dict[str, object]:
+    """The results document with its summary."""
+    ok = [r for r in rows if "pos_err_mm" in r]
+    pos = [float(r["pos_err_mm"]) for r in ok]  # type: ignore[arg-type]
+    yaw = [float(r["yaw_err_deg"]) for r in ok]  # type: ignore[arg-type]
+    fails = [r for r in rows if "pos_err_mm" not in r]
+    # Failed placements count as misses at infinite error in the percentiles.
+    pos_all = pos + [float("inf")] * len(fails)
+    yaw_all = yaw + [float("inf")] * len(fails)
+
+    def pct_all(values: list[float], q: float) -> float:
+        return float(np.percentile(np.asarray(values), q)) if values else float("nan")
+
+    ablation = {}
+    for key in ABLATIONS:
+        pe = [float(r[f"final_view_{key}"]["pos_err_mm"]) for r in ok]  # type: ignore[index]
+        ye = [float(r[f"final_view_{key}"]["yaw_err_deg"]) for r in ok]  # type: ignore[index]
+        ms = [float(r[f"final_view_{key}"]["ms"]) for r in ok]  # type: ignore[index]
+        ablation[key] = {
+            "pos_err_mm_median": pct(pe, 50),
+            "pos_err_mm_p95": pct(pe, 95),
+            "yaw_err_deg_median": pct(ye, 50),
+            "yaw_err_deg_p95": pct(ye, 95),
+            "ms_median": pct(ms, 50),
+        }
+    single_pos = [float(r["single_shot_pos_err_mm"]) for r in ok]  # type: ignore[arg-type]
+    single_yaw = [float(r["single_shot_yaw_err_deg"]) for r in ok]  # type: ignore[arg-type]
+    summary = {
+        "objects": len(names),
+        "placements": len(rows),
+        "failures": len(fails),
+        "pos_err_mm_median": pct_all(pos_all, 50),
+        "pos_err_mm_p95": pct_all(pos_all, 95),
+        "yaw_err_deg_median": pct_all(yaw_all, 50),
+        "yaw_err_deg_p95": pct_all(yaw_all, 95),
+        # Half-turn flips of two-fold symmetric tops (mustard bottle, some procedural shapes):
+        # the yaw error with a 180° ambiguity allowed, to show which errors are flips.
+        "yaw_err_deg_mod180_median": pct([min(v, 180.0 - v) for v in yaw], 50),
+        "yaw_err_deg_mod180_p95": pct([min(v, 180.0 - v) for v in yaw], 95),
+        "flips_over_90deg": sum(v > 90.0 for v in yaw),
+        "servo_iterations_median": pct([float(r["iterations"]) for r in ok], 50),  # type: ignore[arg-type]
+        "servo_iterations_max": max((int(r["iterations"]) for r in ok), default=0),  # type: ignore[call-overload]
+        "converged_fraction": (sum(bool(r["converged"]) for r in ok) / len(ok)) if ok else 0.0,
+        "servo_robot_time_s_median": pct([float(r["robot_time_s"]) for r in ok], 50),  # type: ignore[arg-type]
+        "servo_wall_time_s_median": pct([float(r["wall_time_s"]) for r in ok], 50),  # type: ignore[arg-type]
+        "baseline_single_shot": {
+            "what": "estimate after the first view (hand over the start point), no servoing",
+            "pos_err_mm_median": pct(single_pos, 50),
+            "pos_err_mm_p95": pct(single_pos, 95),
+            "yaw_err_deg_median": pct(single_yaw, 50),
+            "yaw_err_deg_p95": pct(single_yaw, 95),
+        },
+        "final_view_ablation": ablation,
+        "start": f"hand over the operator's placement mark + uniform offset within {START_RADIUS_M} m",
+        "targets": {
+            "pos_err_mm_median": 2,
+            "pos_err_mm_p95": 5,
+            "yaw_err_deg_median": 2,
+            "yaw_err_deg_p95": 5,
+        },
+        "seed": args.seed,
+        "quick": args.quick,
+        "machine": f"{platform.node()} {platform.machine()} {platform.processor() or ''} "
+        f"{os.cpu_count()} cpus, python {platform.python_version()}",
+        "wall_time_s": wall_s,
+        "ycb_dir": os.environ.get("MOC_YCB_DIR", "(packaged six)"),
+    }
+    return {"summary": summary, "per_object": per_object, "placements": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="6 objects × 3 placements")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--placements", type=int, default=10)
+    parser.add_argument("--cache-dir", default=None)
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    doc = run(args)
+    s = doc["summary"]
+    assert isinstance(s, dict)
+    print()
+    print(f"{'metric':34s} {'ours (servo)':>14s} {'single shot':>12s} {'target':>8s}")
+    b = s["baseline_single_shot"]
+    for key, tgt in (
+        ("pos_err_mm_median", 2),
+        ("pos_err_mm_p95", 5),
+        ("yaw_err_deg_median", 2),
+        ("yaw_err_deg_p95", 5),
+    ):
+        print(f"{key:34s} {s[key]:14.2f} {b[key]:12.2f} {tgt:8}")
+    print(f"{'servo_iterations_median':34s} {s['servo_iterations_median']:14.1f}")
+    print(
+        f"objects {s['objects']}, placements {s['placements']}, failures {s['failures']}, "
+        f"converged {s['converged_fraction']:.2f}"
+    )
+    print("\nfinal-view ablation (same image, camera over the object):")
+    for key, v in s["final_view_ablation"].items():
+        print(
+            f"  {key:16s} pos med {v['pos_err_mm_median']:.3f} p95 {v['pos_err_mm_p95']:.3f} mm"
+            f"  yaw med {v['yaw_err_deg_median']:.3f} p95 {v['yaw_err_deg_p95']:.3f} deg"
+            f"  {v['ms_median']:.0f} ms"
+        )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,693 @@
+"""Registration crops and the NCC localizer: where is a scanned object now, as (x, y, θ)?
+
+Frames
+------
+The *registered frame* of an object is fixed to the object at scan time by its registration
+crop (the crop is centred on the scan camera's principal point, with the camera straight over
+the object):
+
+- origin: where the camera ray through the principal point (cx, cy) meets the table plane
+  z = table_z at scan time;
+- x axis: the scan camera's image x axis (+u, to the right in the image) projected onto the
+  table plane and normalised; z axis: the table normal (up); y = z × x, which is the image's
+  *up* direction (−v) projected on the table, because the camera looks down.
+
+All model data (grasps, height map) live in the scan-time table frame. After the object has
+moved, `Localizer.locate` returns the registered frame's *current* pose in the table frame,
+table_T_object = (x, y, θ); the object's rigid motion since the scan is
+table_T_object @ registered_frame(crop).inverse(), which maps scan-time data to now.
+
+Method
+------
+Mean-subtracted, L2-normalised cross-correlation (cv2.matchTemplate, TM_CCOEFF_NORMED) of the
+template whose height is closest to the current camera height against the current image,
+resampled so one image pixel covers the template's metres per pixel at the table. Rotated
+templates are scored only inside their inscribed circle (a matchTemplate mask; "square"
+support cuts them to the square inside it instead), so no interpolated corner takes part.
+Template pixels that the current image still shows unchanged at their scan-time place on the
+table are table texture, which does not move with the object; they are masked out too
+(`suppress_static`), otherwise a template with much table in it would "find" the object
+where it was at scan time. The search is coarse to fine: all rotations at half resolution
+over the whole image, the best few candidates refined in rotation (a shrinking bracket) and
+scale (3 scales, step 1.02) at full resolution in a small window, then a parabolic sub-pixel
+fit of the correlation peak in x, y and rotation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from moc.errors import ConfigError, LocalizationError
+from moc.geometry import Pose, rot_z
+from moc.model import RegistrationCrop
+from moc.types import CameraIntrinsics, Image
+
+FloatArray = NDArray[np.float64]
+
+CHANNEL_MODES: tuple[str, ...] = ("gray", "rgb")
+# "coarse_to_fine": all rotations at half resolution, the best few refined at full
+# resolution; "exhaustive": every rotation × scale over the whole full-resolution image
+# (the reference's 37 × 3 grid; a baseline, ~10x slower).
+SEARCH_MODES: tuple[str, ...] = ("coarse_to_fine", "exhaustive")
+# How rotated templates avoid their interpolated corners: "circle" masks the score to the
+# inscribed circle (more of the template counts, ~3x slower), "square" cuts the template
+# to the square inside that circle.
+SUPPORT_MODES: tuple[str, ...] = ("circle", "square")
+
+
+def _check_positive(value: float, name: str) -> None:
+    if not value > 0:
+        raise ConfigError(f"{name} must be > 0, got {value!r}")
+
+
+def pixel_ray_table(
+    table_T_camera: Pose, intrinsics: CameraIntrinsics, u_px: float, v_px: float, table_z_m: float
+) -> FloatArray:
+    """Table point (3,) where the camera ray through pixel (u, v) meets the plane z = table_z."""
+    d_cam = np.array(
+        [
+            (u_px - intrinsics.cx_px) / intrinsics.fx_px,
+            (v_px - intrinsics.cy_px) / intrinsics.fy_px,
+            1.0,
+        ]
+    )
+    d_table = table_T_camera.rotation @ d_cam
+    if d_table[2] > -1e-6:
+        raise ConfigError(
+            f"the camera ray through pixel ({u_px:.1f}, {v_px:.1f}) does not hit the table "
+            "(camera must look down)"
+        )
+    origin = table_T_camera.position_m
+    t = (table_z_m - origin[2]) / d_table[2]
+    if t <= 0:
+        raise ConfigError(
+            f"the camera at z = {origin[2]:.3f} m is not above the table plane z = {table_z_m} m"
+        )
+    return np.asarray(origin + t * d_table)
+
+
+def _axis_yaw(table_T_camera: Pose, du: float, dv: float) -> float:
+    """Yaw (rad) of the image direction (du, dv) projected on the table."""
+    direction = table_T_camera.rotation @ np.array([du, dv, 0.0])
+    return math.atan2(float(direction[1]), float(direction[0]))
+
+
+def planar_pose(x_m: float, y_m: float, z_m: float, theta_rad: float) -> Pose:
+    """Pose at (x, y, z) rotated by theta about the table's z axis."""
+    return Pose.from_rotation(rot_z(theta_rad), np.array([x_m, y_m, z_m]))
+
+
+def registered_frame(crop: RegistrationCrop) -> Pose:
+    """table_T_registered at scan time for a registration crop (see the module docstring)."""
+    cam = crop.table_T_camera
+    table_z_m = float(cam.position_m[2]) - crop.height_m
+    # The template is centred on the principal point; the ray through it is the optical axis
+    # only when the principal point is where the crop was centred, which make_registration_crop
+    # guarantees by sampling the crop sub-pixel around (cx, cy).
+    d_table = cam.rotation @ np.array([0.0, 0.0, 1.0])
+    if d_table[2] > -1e-6:
+        raise ConfigError("a registration crop's camera must look down at the table")
+    t = (table_z_m - cam.position_m[2]) / d_table[2]
+    origin = cam.position_m + t * d_table
+    return planar_pose(float(origin[0]), float(origin[1]), table_z_m, _axis_yaw(cam, 1.0, 0.0))
+
+
+def make_registration_crop(
+    image: Image,
+    *,
+    table_z_m: float,
+    crop_px: int = 200,
+    out_px: int = 100,
+    m_per_px: float | None = None,
+) -> RegistrationCrop:
+    """The constant-size registration template of an image taken straight over the object.
+
+    A crop_px × crop_px square centred on the principal point, resized to out_px × out_px.
+    height_m is the camera's height above the table plane z = table_z_m; m_per_px (metres on
+    the table per template pixel) follows from the intrinsics and that height unless the
+    caller passes a calibrated value (metres per template pixel, after resizing).
+    """
+    if crop_px < 8 or out_px < 8 or out_px > crop_px:
+        raise ConfigError(f"need 8 <= out_px <= crop_px, got crop_px={crop_px}, out_px={out_px}")
+    intr = image.intrinsics
+    h_px, w_px = image.rgb.shape[:2]
+    if crop_px > min(h_px, w_px):
+        raise ConfigError(f"crop_px={crop_px} does not fit the {w_px}x{h_px} image")
+    height_m = float(image.table_T_camera.position_m[2]) - table_z_m
+    _check_positive(height_m, "camera height above the table")
+    patch = cv2.getRectSubPix(image.rgb, (crop_px, crop_px), (intr.cx_px, intr.cy_px))
+    rgb = cv2.resize(patch, (out_px, out_px), interpolation=cv2.INTER_AREA)
+    if m_per_px is None:
+        m_per_px = height_m / intr.fx_px * (crop_px / out_px)
+    _check_positive(m_per_px, "m_per_px")
+    return RegistrationCrop(
+        rgb=np.ascontiguousarray(rgb, dtype=np.uint8),
+        height_m=height_m,
+        table_T_camera=image.table_T_camera,
+        m_per_px=float(m_per_px),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RegistrationConfig:
+    """Settings of the NCC localizer (defaults measured by benchmarks/localization.py)."""
+
+    # Coarse rotations over the full turn (the reference searched 37 rotations).
+    coarse_rotations: int = 36
+    # Candidates (distinct rotations) carried from the coarse to the fine stage.
+    candidates: int = 3
+    # Fine rotation refinement: steps around each candidate (±span, then ±span/4 ...).
+    fine_rotation_step_deg: float = 2.5
+    fine_rounds: int = 3
+    # Scales searched around the nominal magnification (the reference: 3 scales, step 1.02).
+    scales: int = 3
+    scale_step: float = 1.02
+    # Half-size of the full-resolution search window around a coarse peak, template pixels.
+    fine_window_px: int = 6
+    # Below this best score the object is declared absent.
+    min_score: float = 0.45
+    channels: str = "gray"
+    support: str = "circle"
+    search: str = "coarse_to_fine"
+    # Parabolic sub-pixel (and sub-step rotation) refinement of the correlation peak.
+    subpixel: bool = True
+    # Drop template pixels that still look the same in the current image at their scan-time
+    # place on the table: that is table texture, which does not move with the object.
+    suppress_static: bool = True
+    static_diff_threshold: float = 18.0  # grey levels
+    # Blur (sigma, template pixels) applied to both images before matching.
+    blur_sigma_px: float = 0.7
+
+    def __post_init__(self) -> None:
+        if self.coarse_rotations < 1:
+            raise ConfigError(f"coarse_rotations must be >= 1, got {self.coarse_rotations}")
+        if self.candidates < 1:
+            raise ConfigError(f"candidates must be >= 1, got {self.candidates}")
+        if self.fine_rounds < 0:
+            raise ConfigError(f"fine_rounds must be >= 0, got {self.fine_rounds}")
+        if self.scales < 1 or self.scales % 2 == 0:
+            raise ConfigError(f"scales must be an odd number >= 1, got {self.scales}")
+        for name in ("fine_rotation_step_deg", "scale_step"):
+            _check_positive(getattr(self, name), name)
+        if self.fine_window_px < 1:
+            raise ConfigError(f"fine_window_px must be >= 1, got {self.fine_window_px}")
+        if not -1.0 <= self.min_score <= 1.0:
+            raise ConfigError(f"min_score must be in [-1, 1], got {self.min_score}")
+        if self.channels not in CHANNEL_MODES:
+            raise ConfigError(
+                f"unknown channels {self.channels!r}; valid: {', '.join(CHANNEL_MODES)}"
+            )
+        if self.search not in SEARCH_MODES:
+            raise ConfigError(f"unknown search {self.search!r}; valid: {', '.join(SEARCH_MODES)}")
+        if self.support not in SUPPORT_MODES:
+            raise ConfigError(
+                f"unknown support {self.support!r}; valid: {', '.join(SUPPORT_MODES)}"
+            )
+        if self.blur_sigma_px < 0:
+            raise ConfigError(f"blur_sigma_px must be >= 0, got {self.blur_sigma_px}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Registration:
+    """Where a registered object is now: its registered frame's pose (x, y, θ) in the table.
+
+    offset_px is where the template centre was found in the image, relative to the
+    principal point (u right, v down, full-resolution image pixels); rotation_rad is the
+    template's rotation in the image (from +u towards +v); scale the magnification ratio found.
+    """
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    table_z_m: float
+    score: float
+    template_index: int
+    offset_px: tuple[float, float]
+    rotation_rad: float
+    scale: float
+
+    def table_T_object(self) -> Pose:
+        """The registered frame's current pose in the table frame."""
+        return planar_pose(self.x_m, self.y_m, self.table_z_m, self.theta_rad)
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    score: float
+    x_px: float  # template centre in the working image, working pixels
+    y_px: float
+    angle_rad: float
+    scale: float
+
+
+def _prepare(rgb: NDArray[np.uint8], channels: str, blur_sigma_px: float) -> NDArray[np.float32]:
+    if channels == "gray":
+        work = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    else:
+        work = rgb.astype(np.float32)
+    if blur_sigma_px > 0:
+        work = np.asarray(cv2.GaussianBlur(work, (0, 0), blur_sigma_px), dtype=np.float32)
+    return np.asarray(work, dtype=np.float32)
+
+
+def _support_side(side_px: int, scale: float, support: str) -> int:
+    # circle: the whole (scaled) template, scored inside its inscribed circle; square: the
+    # square inside that circle. Both are rotation-safe.
+    side = side_px * scale if support == "circle" else side_px * scale / math.sqrt(2.0)
+    n = math.floor(side)
+    return n - 1 if n % 2 == 0 else n  # odd, so the centre is a pixel centre
+
+
+_MASKS: dict[int, NDArray[np.uint8]] = {}
+
+
+def _circle_mask(side: int) -> NDArray[np.uint8]:
+    if side not in _MASKS:
+        mask = np.zeros((side, side), dtype=np.uint8)
+        c = (side - 1) // 2
+        cv2.circle(mask, (c, c), c - 1, 255, -1)
+        _MASKS[side] = mask
+    return _MASKS[side]
+
+
+def _rotated(
+    template: NDArray[np.float32], angle_rad: float, scale: float, support: str
+) -> NDArray[np.float32]:
+    """The template rotated by angle (from +u towards +v) and scaled about its centre, cut
+    to its rotation-safe support (odd side, centred on the template centre)."""
+    n = template.shape[0]
+    side = _support_side(n, scale, support)
+    c_src = (n - 1) / 2.0
+    c_dst = (side - 1) / 2.0
+    cos_a, sin_a = math.cos(angle_rad) * scale, math.sin(angle_rad) * scale
+    # Forward map src -> dst: p' = c_dst + S R (p - c_src), with R rotating +u towards +v.
+    mat = np.array(
+        [
+            [cos_a, -sin_a, c_dst - (cos_a * c_src - sin_a * c_src)],
+            [sin_a, cos_a, c_dst - (sin_a * c_src + cos_a * c_src)],
+        ]
+    )
+    out = cv2.warpAffine(template, mat, (side, side), flags=cv2.INTER_LINEAR)
+    return np.asarray(out, dtype=np.float32)
+
+
+def _moving_weights(
+    image: Image, crop: RegistrationCrop, table_z_m: float, cfg: RegistrationConfig
+) -> NDArray[np.float32] | None:
+    """1 where a template pixel differs from what the current image shows at the same table
+    point (the object, or something that moved), 0 where it is unchanged table; None when
+    too little would be left (the object did not move, or its old place is out of view)."""
+    n = crop.rgb.shape[0]
+    cam0 = crop.table_T_camera
+    # Template pixel -> table point at scan time -> current image pixel: a homography of the
+    # table plane through four template corners.
+    scan_k = crop.height_m / crop.m_per_px  # template pixels per unit of ray slope
+    corners_t = np.array([[0.0, 0.0], [n - 1.0, 0.0], [n - 1.0, n - 1.0], [0.0, n - 1.0]])
+    c_t = (n - 1) / 2.0
+    intr = image.intrinsics
+    cam1 = image.table_T_camera
+    world_to_cam1 = cam1.inverse()
+    pts_img = []
+    for u_t, v_t in corners_t:
+        d_cam = np.array([(u_t - c_t) / scan_k, (v_t - c_t) / scan_k, 1.0])
+        d_table = cam0.rotation @ d_cam
+        t = (table_z_m - cam0.position_m[2]) / d_table[2]
+        p_cam = world_to_cam1.transform_point(cam0.position_m + t * d_table)
+        if p_cam[2] <= 1e-6:
+            return None
+        pts_img.append(
+            [
+                intr.fx_px * p_cam[0] / p_cam[2] + intr.cx_px,
+                intr.fy_px * p_cam[1] / p_cam[2] + intr.cy_px,
+            ]
+        )
+    homography = cv2.getPerspectiveTransform(
+        corners_t.astype(np.float32), np.asarray(pts_img, dtype=np.float32)
+    )
+    gray_img = cv2.GaussianBlur(
+        cv2.cvtColor(image.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32), (0, 0), 1.5
+    )
+    valid = np.full(image.rgb.shape[:2], 255, dtype=np.uint8)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    now = cv2.warpPerspective(gray_img, homography, (n, n), flags=flags)
+    seen = cv2.warpPerspective(
+        valid, homography, (n, n), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+    )
+    then = cv2.GaussianBlur(
+        cv2.cvtColor(crop.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32), (0, 0), 1.0
+    )
+    moving = (np.abs(now - then) > cfg.static_diff_threshold) | (seen == 0)
+    moving_u8 = cv2.morphologyEx(moving.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    moving_u8 = cv2.dilate(moving_u8, np.ones((5, 5), np.uint8))
+    inside = _circle_mask(n if n % 2 else n - 1)
+    area = float(np.count_nonzero(inside))
+    kept = float(
+        np.count_nonzero((moving_u8[: inside.shape[0], : inside.shape[1]] > 0) & (inside > 0))
+    )
+    if kept > 0.9 * area or kept < 0.03 * area:
+        return None
+    return np.asarray(moving_u8, dtype=np.float32)
+
+
+def _parabola_offset(left: float, centre: float, right: float) -> float:
+    denom = left - 2.0 * centre + right
+    if denom >= 0:  # not a maximum: keep the sample
+        return 0.0
+    return float(np.clip(0.5 * (left - right) / denom, -0.5, 0.5))
+
+
+class Localizer:
+    """Finds a registered object in a camera image by rotation- and scale-searched NCC."""
+
+    def __init__(self, config: RegistrationConfig | None = None) -> None:
+        """A localizer with the given settings (defaults: RegistrationConfig())."""
+        self.config = config or RegistrationConfig()
+        self._weights: NDArray[np.float32] | None = None
+
+    def choose_template(self, templates: Sequence[RegistrationCrop], height_m: float) -> int:
+        """Index of the template whose height is closest to height_m."""
+        if not templates:
+            raise ConfigError("no registration templates given: the model has none")
+        return int(np.argmin([abs(t.height_m - height_m) for t in templates]))
+
+    def _match(
+        self, image: NDArray[np.float32], template: NDArray[np.float32], angle: float, scale: float
+    ) -> tuple[NDArray[np.float32], int]:
+        support = self.config.support
+        tpl = _rotated(template, angle, scale, support)
+        side = tpl.shape[0]
+        if image.shape[0] < side or image.shape[1] < side:
+            return np.full((1, 1), -1.0, dtype=np.float32), side
+        if self._weights is not None:
+            weights = _rotated(self._weights, angle, scale, support)
+            mask = np.where(weights > 0.5, _circle_mask(side), 0).astype(np.uint8)
+            res = cv2.matchTemplate(image, tpl, cv2.TM_CCOEFF_NORMED, mask=mask)
+            res = np.nan_to_num(res, nan=-1.0, posinf=-1.0, neginf=-1.0)
+        elif support == "circle":
+            res = cv2.matchTemplate(image, tpl, cv2.TM_CCOEFF_NORMED, mask=_circle_mask(side))
+            # Flat (zero-variance) windows give inf/NaN under a mask: they match nothing.
+            res = np.nan_to_num(res, nan=-1.0, posinf=-1.0, neginf=-1.0)
+        else:
+            res = cv2.matchTemplate(image, tpl, cv2.TM_CCOEFF_NORMED)
+        return np.asarray(res, dtype=np.float32), side
+
+    def _coarse(
+        self, image: NDArray[np.float32], template: NDArray[np.float32]
+    ) -> list[_Candidate]:
+        small_img = np.asarray(cv2.pyrDown(image), dtype=np.float32)
+        small_tpl = np.asarray(cv2.pyrDown(template), dtype=np.float32)
+        full_weights = self._weights
+        if full_weights is not None:
+            self._weights = np.asarray(
+                cv2.resize(full_weights, small_tpl.shape[1::-1], interpolation=cv2.INTER_AREA),
+                dtype=np.float32,
+            )
+        try:
+            results = self._coarse_scan(small_img, small_tpl)
+        finally:
+            self._weights = full_weights
+        return self._pick_candidates(results)
+
+    def _coarse_scan(
+        self, small_img: NDArray[np.float32], small_tpl: NDArray[np.float32]
+    ) -> list[_Candidate]:
+        cfg = self.config
+        results: list[_Candidate] = []
+        for k in range(cfg.coarse_rotations):
+            angle = 2.0 * math.pi * k / cfg.coarse_rotations
+            res, side = self._match(small_img, small_tpl, angle, 1.0)
+            _, best, _, loc = cv2.minMaxLoc(res)
+            c = (side - 1) / 2.0
+            # pyrDown halves: working pixel x maps to small pixel (x - 0.5) / 2.
+            results.append(
+                _Candidate(
+                    score=float(best),
+                    x_px=2.0 * (loc[0] + c) + 0.5,
+                    y_px=2.0 * (loc[1] + c) + 0.5,
+                    angle_rad=angle,
+                    scale=1.0,
+                )
+            )
+        return results
+
+    def _pick_candidates(self, results: list[_Candidate]) -> list[_Candidate]:
+        cfg = self.config
+        results = sorted(results, key=lambda cand: -cand.score)
+        chosen: list[_Candidate] = []
+        min_sep = 2.0 * math.pi / cfg.coarse_rotations * 1.5
+        for cand in results:
+            if all(
+                abs(math.remainder(cand.angle_rad - other.angle_rad, 2 * math.pi)) > min_sep
+                or math.hypot(cand.x_px - other.x_px, cand.y_px - other.y_px) > 8
+                for other in chosen
+            ):
+                chosen.append(cand)
+            if len(chosen) == cfg.candidates:
+                break
+        return chosen
+
+    def _exhaustive(self, image: NDArray[np.float32], template: NDArray[np.float32]) -> _Candidate:
+        """Every rotation × scale over the whole image (the reference's search; a baseline)."""
+        cfg = self.config
+        half_steps = (cfg.scales - 1) // 2
+        best: tuple[float, float, float, float, float, NDArray[np.float32], tuple[int, int]]
+        best = (-2.0, 0.0, 0.0, 0.0, 1.0, np.zeros((1, 1), np.float32), (0, 0))
+        for k in range(cfg.coarse_rotations):
+            angle = 2.0 * math.pi * k / cfg.coarse_rotations
+            for j in range(-half_steps, half_steps + 1):
+                scale = cfg.scale_step**j
+                res, side = self._match(image, template, angle, scale)
+                _, score, _, loc = cv2.minMaxLoc(res)
+                if score > best[0]:
+                    c = (side - 1) / 2.0
+                    best = (
+                        float(score),
+                        loc[0] + c,
+                        loc[1] + c,
+                        angle,
+                        scale,
+                        res,
+                        (loc[0], loc[1]),
+                    )
+        score, x, y, angle, scale, res, (ix, iy) = best
+        if cfg.subpixel:
+            if 0 < ix < res.shape[1] - 1:
+                x += _parabola_offset(
+                    float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1])
+                )
+            if 0 < iy < res.shape[0] - 1:
+                y += _parabola_offset(
+                    float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix])
+                )
+        return _Candidate(score=score, x_px=x, y_px=y, angle_rad=angle, scale=scale)
+
+    def _score_at(
+        self,
+        image: NDArray[np.float32],
+        template: NDArray[np.float32],
+        cand: _Candidate,
+        angle: float,
+        scale: float,
+    ) -> tuple[float, float, float, NDArray[np.float32], tuple[int, int], int]:
+        """Best score near cand for (angle, scale): (score, x, y, response, argmax, side)."""
+        w = self.config.fine_window_px
+        side = _support_side(template.shape[0], scale, self.config.support)
+        half = (side - 1) // 2
+        h_img, w_img = image.shape[:2]
+        cx, cy = round(cand.x_px), round(cand.y_px)
+        x0 = max(0, cx - half - w)
+        y0 = max(0, cy - half - w)
+        x1 = min(w_img, cx + half + w + 1)
+        y1 = min(h_img, cy + half + w + 1)
+        roi = image[y0:y1, x0:x1]
+        res, side = self._match(roi, template, angle, scale)
+        _, best, _, loc = cv2.minMaxLoc(res)
+        c = (side - 1) / 2.0
+        return float(best), x0 + loc[0] + c, y0 + loc[1] + c, res, (loc[0], loc[1]), side
+
+    def _refine(
+        self, image: NDArray[np.float32], template: NDArray[np.float32], cand: _Candidate
+    ) -> tuple[_Candidate, float]:
+        """Refine one coarse candidate in rotation, scale and sub-pixel position."""
+        cfg = self.config
+        half_steps = (cfg.scales - 1) // 2
+        scales = [cfg.scale_step**k for k in range(-half_steps, half_steps + 1)]
+        best = cand
+        best_score = -2.0
+        best_scale = 1.0
+        step = math.radians(360.0 / cfg.coarse_rotations) / 2.0
+        fine = math.radians(cfg.fine_rotation_step_deg)
+        angle = cand.angle_rad
+        # Rotation: a shrinking bracket around the current best angle, at the nominal scale.
+        evaluated: dict[float, float] = {}
+        for _ in range(cfg.fine_rounds + 1):
+            for k in (-1, 0, 1):
+                a = angle + k * step
+                key = round(a, 9)
+                if key not in evaluated:
+                    s, x, y, _, _, _ = self._score_at(image, template, best, a, 1.0)
+                    evaluated[key] = s
+                    if s > best_score:
+                        best_score = s
+                        best = _Candidate(score=s, x_px=x, y_px=y, angle_rad=a, scale=1.0)
+            angle = best.angle_rad
+            if step <= fine:
+                break
+            step = max(step / 2.0, fine)
+        # Parabolic refinement of the angle from the last bracket.
+        left = evaluated.get(round(angle - step, 9))
+        right = evaluated.get(round(angle + step, 9))
+        if left is None:
+            left = self._score_at(image, template, best, angle - step, 1.0)[0]
+        if right is None:
+            right = self._score_at(image, template, best, angle + step, 1.0)[0]
+        angle_refined = angle
+        if cfg.subpixel:
+            angle_refined = angle + step * _parabola_offset(left, best_score, right)
+        # Scale at the refined angle; then the sub-pixel peak at the best scale.
+        final: tuple[float, float, float, NDArray[np.float32], tuple[int, int], int] | None = None
+        for sc in scales:
+            result = self._score_at(image, template, best, angle_refined, sc)
+            if final is None or result[0] > final[0]:
+                final = result
+                best_scale = sc
+        assert final is not None
+        score, x, y, res, (ix, iy), _ = final
+        dx = dy = 0.0
+        if cfg.subpixel and 0 < ix < res.shape[1] - 1:
+            dx = _parabola_offset(
+                float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1])
+            )
+        if cfg.subpixel and 0 < iy < res.shape[0] - 1:
+            dy = _parabola_offset(
+                float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix])
+            )
+        refined = _Candidate(
+            score=score, x_px=x + dx, y_px=y + dy, angle_rad=angle_refined, scale=best_scale
+        )
+        return refined, score
+
+    def locate(
+        self,
+        image: Image,
+        templates: Sequence[RegistrationCrop],
+        *,
+        table_z_m: float = 0.0,
+        min_score: float | None = None,
+    ) -> Registration:
+        """The registered frame's current pose, from the template of the closest height.
+
+        Raises LocalizationError when the best correlation is below min_score (default
+        config.min_score): the object is not in view.
+        """
+        cfg = self.config
+        threshold = cfg.min_score if min_score is None else min_score
+        cam = image.table_T_camera
+        height_m = float(cam.position_m[2]) - table_z_m
+        _check_positive(height_m, "camera height above the table")
+        index = self.choose_template(templates, height_m)
+        crop = templates[index]
+        intr = image.intrinsics
+        # Resample the image so one pixel covers the template's metres per pixel at the table.
+        image_m_per_px = height_m / intr.fx_px
+        factor = image_m_per_px / crop.m_per_px
+        work_rgb = cv2.resize(image.rgb, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
+        work = _prepare(np.asarray(work_rgb, dtype=np.uint8), cfg.channels, cfg.blur_sigma_px)
+        tpl = _prepare(crop.rgb, cfg.channels, cfg.blur_sigma_px)
+        if tpl.shape[0] != tpl.shape[1]:
+            raise ConfigError(f"registration templates must be square, got {tpl.shape[:2]}")
+        self._weights = None
+        if cfg.suppress_static:
+            self._weights = _moving_weights(image, crop, table_z_m, cfg)
+        if cfg.search == "exhaustive":
+            best = self._exhaustive(work, tpl)
+        else:
+            best = None
+            for cand in self._coarse(work, tpl):
+                refined, _ = self._refine(work, tpl, cand)
+                if best is None or refined.score > best.score:
+                    best = refined
+        assert best is not None
+        if best.score < threshold:
+            raise LocalizationError(
+                f"object not found: best registration score {best.score:.3f} is below "
+                f"min_score {threshold} (template {index}, height {crop.height_m:.3f} m); "
+                "is the object in the camera's view?"
+            )
+        # Working pixel -> full-resolution pixel (cv2.resize maps pixel centres this way).
+        sx = work_rgb.shape[1] / image.rgb.shape[1]
+        sy = work_rgb.shape[0] / image.rgb.shape[0]
+        u_px = (best.x_px + 0.5) / sx - 0.5
+        v_px = (best.y_px + 0.5) / sy - 0.5
+        point = pixel_ray_table(cam, intr, u_px, v_px, table_z_m)
+        theta = _axis_yaw(cam, math.cos(best.angle_rad), math.sin(best.angle_rad))
+        return Registration(
+            x_m=float(point[0]),
+            y_m=float(point[1]),
+            theta_rad=theta,
+            table_z_m=table_z_m,
+            score=best.score,
+            template_index=index,
+            offset_px=(u_px - intr.cx_px, v_px - intr.cy_px),
+            rotation_rad=math.remainder(best.angle_rad, 2 * math.pi),
+            scale=best.scale,
+        )
+
+
+def texture_height_m(
+    templates: Sequence[RegistrationCrop],
+    index: int,
+    *,
+    max_fraction: float = 0.85,
+    steps: int = 80,
+    blur_sigma_px: float = 0.7,
+) -> float | None:
+    """Height above the table of the texture template `index` mostly shows, or None.
+
+    Two templates taken straight over the same point from different heights see a feature at
+    height z scaled by (h_a - z) / (h_b - z) relative to each other, so the scale that best
+    maps template a into its neighbour b gives z. Servoing uses it to turn image offsets
+    (converted at the table plane) into motion of the object's visible surface. None when
+    there is no neighbour or the match is poor.
+    """
+    if not 0 <= index < len(templates):
+        raise ConfigError(f"template index {index} is outside 0..{len(templates) - 1}")
+    a = templates[index]
+    others = [i for i in range(len(templates)) if abs(templates[i].height_m - a.height_m) > 0.02]
+    if not others:
+        return None
+    # The closest other height: the two views differ least apart from scale.
+    j = min(others, key=lambda i: abs(templates[i].height_m - a.height_m))
+    b = templates[j]
+    h_a, h_b = a.height_m, b.height_m
+    ratio = (h_b * a.m_per_px) / (h_a * b.m_per_px)  # 1 for ideal m_per_px = k * height
+    gray_a = _prepare(a.rgb, "gray", blur_sigma_px)
+    gray_b = _prepare(b.rgb, "gray", blur_sigma_px)
+    # Compare the smaller view inside the larger one: shrink the template of the lower camera.
+    low, high, h_low, h_high, c = (
+        (gray_a, gray_b, h_a, h_b, ratio) if h_a < h_b else (gray_b, gray_a, h_b, h_a, 1.0 / ratio)
+    )
+    z_grid = np.linspace(-0.02, max_fraction * h_low, steps)
+    scores = np.full(steps, -1.0)
+    for k, z in enumerate(z_grid):
+        s = c * (h_low - z) / (h_high - z)
+        side = round(low.shape[0] * s)
+        if side < 9 or side > high.shape[0]:
+            continue
+        small = cv2.resize(low, (side, side), interpolation=cv2.INTER_AREA)
+        res = cv2.matchTemplate(high, small, cv2.TM_CCOEFF_NORMED)
+        scores[k] = float(res.max())
+    best = int(np.argmax(scores))
+    if scores[best] < 0.5:
+        return None
+    z_best = float(z_grid[best])
+    if 0 < best < steps - 1:
+        dz = float(z_grid[1] - z_grid[0])
+        z_best += dz * _parabola_offset(scores[best - 1], scores[best], scores[best + 1])
+    return z_best

@@ -1,0 +1,1 @@
+"""Scan procedures (basic, minimal) and the calibration they need."""

@@ -1,0 +1,1 @@
+"""Tasks the robot performs with its models: servoing, picking, placing, table setting."""

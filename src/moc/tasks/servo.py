@@ -1,0 +1,201 @@
+"""Visual servoing: bring the wrist camera back over an object's registered frame.
+
+Each iteration moves the camera straight over the current estimate at the chosen
+template's height, aligned with the estimated registered x axis (so the image matches the
+template unrotated), captures, and localizes with moc.perception.registration. The loop
+stops when the correction is below tolerance.
+
+Pixel offsets are turned into metres at the table plane, but the texture the template
+matches may sit higher up (the top of a mug), where an image offset means less table
+motion. The loop therefore learns this gain from its own motion (a secant estimate: how far
+the measured offset changed per metre the camera moved) and divides it out; at convergence
+the camera is straight over the registered origin, where the gain no longer matters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from moc.errors import ConfigError
+from moc.geometry import FloatArray, Pose, crane_pose
+from moc.model import RegistrationCrop
+from moc.perception.registration import (
+    Localizer,
+    Registration,
+    pixel_ray_table,
+    planar_pose,
+    texture_height_m,
+)
+from moc.robot import Robot
+
+# Limits of the learned gain (image offset at the table per metre of real offset): 1 for
+# texture on the table, larger for texture above it; outside this range a secant estimate
+# is noise (for example when the camera barely moved).
+_GAIN_MIN = 0.8
+_GAIN_MAX = 3.0
+# The camera must move at least this far between two views for a secant gain estimate.
+_GAIN_MIN_MOVE_M = 0.004
+_CAMERA_ABOVE_HAND_GUESS_M = 0.105
+
+
+@dataclass(frozen=True, kw_only=True)
+class ServoResult:
+    """Outcome of servo_to_object: the final estimate of the registered frame and its history."""
+
+    table_T_object: Pose  # registered frame now, in the table frame
+    registration: Registration  # the last localization
+    iterations: int  # capture + localize cycles
+    converged: bool
+    residuals_m: tuple[float, ...]  # position correction per iteration
+    residuals_rad: tuple[float, ...]  # yaw correction per iteration
+    estimates: tuple[Pose, ...]  # the registered-frame estimate after each iteration
+    robot_time_s: float  # robot clock time spent in this servo
+    table_T_hand: Pose  # hand pose at the last capture
+
+
+def hand_pose_for_camera(
+    hand_T_camera: Pose,
+    *,
+    x_m: float,
+    y_m: float,
+    camera_z_m: float,
+    camera_x_yaw_rad: float,
+) -> Pose:
+    """Crane hand pose that puts the camera straight over (x, y) at camera_z, its image x
+    axis at camera_x_yaw in the table (hand_camera = hand_T_camera)."""
+    cam_in_hand_yaw = math.atan2(
+        float(hand_T_camera.rotation[1, 0]), float(hand_T_camera.rotation[0, 0])
+    )
+    # For a crane hand (z down) the hand-frame yaw of the camera x axis flips sign in the table.
+    hand_yaw = math.remainder(camera_x_yaw_rad + cam_in_hand_yaw, 2.0 * math.pi)
+    probe = crane_pose(0.0, 0.0, 0.0, hand_yaw)
+    offset = probe.rotation @ hand_T_camera.position_m
+    return crane_pose(x_m - offset[0], y_m - offset[1], camera_z_m - offset[2], hand_yaw)
+
+
+def servo_to_object(
+    robot: Robot,
+    templates: Sequence[RegistrationCrop],
+    *,
+    start_xy_m: tuple[float, float],
+    yaw_rad: float,
+    height_m: float,
+    max_iterations: int = 5,
+    tolerance_m: float = 0.001,
+    tolerance_rad: float = math.radians(1.0),
+    table_z_m: float = 0.0,
+    localizer: Localizer | None = None,
+    first_min_score: float = 0.25,
+) -> ServoResult:
+    """Servo the camera onto a registered object starting near start_xy_m.
+
+    height_m selects the template (closest camera height above the table); the camera is
+    flown at that template's exact height. yaw_rad is the hand yaw of the first view. The
+    first move puts the *hand* over start_xy_m, and hand_T_camera is read off the first
+    image, so the loop works on any Robot. Raises LocalizationError if the object is not
+    seen and UnreachableError if a view cannot be reached.
+    """
+    if max_iterations < 1:
+        raise ConfigError(f"max_iterations must be >= 1, got {max_iterations}")
+    if tolerance_m <= 0 or tolerance_rad <= 0:
+        raise ConfigError("tolerance_m and tolerance_rad must be > 0")
+    loc = localizer or Localizer()
+    index = loc.choose_template(templates, height_m)
+    template = templates[index]
+    camera_z_m = table_z_m + template.height_m
+    start_time_s = robot.clock.now_s
+    chosen = [template]
+    # Sim Baxter's camera sits ~0.105 m above the fingertip point; a first guess only, the
+    # real offset is read off the first image and the height corrected if needed.
+
+    # First view: the hand over the start point, at the height that puts the camera at the
+    # template's height (the camera's offset is not known yet; a crane pose keeps it level).
+    hand_z_m = camera_z_m - _CAMERA_ABOVE_HAND_GUESS_M
+    robot.move_hand(crane_pose(start_xy_m[0], start_xy_m[1], hand_z_m, yaw_rad))
+    image = robot.camera()
+    hand = robot.hand_pose()
+    hand_T_camera = hand.inverse() @ image.table_T_camera
+    dz = camera_z_m - float(image.table_T_camera.position_m[2])
+    if abs(dz) > 0.003:
+        # Fix the height before the first measurement so the scale matches the template.
+        robot.move_hand(crane_pose(start_xy_m[0], start_xy_m[1], hand_z_m + dz, yaw_rad))
+        image = robot.camera()
+        hand = robot.hand_pose()
+
+    residuals_m: list[float] = []
+    residuals_rad: list[float] = []
+    estimates: list[Pose] = []
+    # First guess of the gain from the scan itself (the texture's height from two templates);
+    # the secant estimate below replaces it once the camera has moved.
+    gain = 1.0
+    z_texture_m = texture_height_m(templates, index)
+    if z_texture_m is not None and z_texture_m < template.height_m:
+        gain = float(np.clip(template.height_m / (template.height_m - z_texture_m), 1.0, _GAIN_MAX))
+    prev_centre: FloatArray | None = None
+    prev_offset: FloatArray | None = None
+    estimate_xy: FloatArray | None = None
+    estimate_theta = 0.0
+    reg: Registration | None = None
+    converged = False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        # The first view may see a tall object far off-centre, in strong perspective: accept a
+        # weaker match there as a coarse fix; every later (centred) view must pass the full
+        # threshold, so a wrong first fix still ends in LocalizationError, not a bad pose.
+        first = iterations == 1
+        reg = loc.locate(
+            image, chosen, table_z_m=table_z_m, min_score=first_min_score if first else None
+        )
+        intr = image.intrinsics
+        centre = pixel_ray_table(image.table_T_camera, intr, intr.cx_px, intr.cy_px, table_z_m)[:2]
+        offset = np.array([reg.x_m, reg.y_m]) - centre
+        if prev_centre is not None and prev_offset is not None:
+            moved = centre - prev_centre
+            dist2 = float(moved @ moved)
+            if dist2 > _GAIN_MIN_MOVE_M**2:
+                measured = float((prev_offset - offset) @ moved) / dist2
+                if _GAIN_MIN <= measured <= _GAIN_MAX:
+                    gain = measured
+        new_xy = centre + offset / gain
+        new_theta = reg.theta_rad
+        # The correction relative to where the camera looks now (after the first iteration
+        # that is the previous estimate): the position step and the template's image rotation.
+        step_m = float(np.linalg.norm(offset / gain))
+        step_rad = abs(reg.rotation_rad)
+        residuals_m.append(step_m)
+        residuals_rad.append(step_rad)
+        estimate_xy, estimate_theta = new_xy, new_theta
+        estimates.append(planar_pose(float(new_xy[0]), float(new_xy[1]), table_z_m, new_theta))
+        prev_centre, prev_offset = centre, offset
+        if step_m <= tolerance_m and step_rad <= tolerance_rad:
+            converged = True
+            break
+        if iterations == max_iterations:
+            break
+        target = hand_pose_for_camera(
+            hand_T_camera,
+            x_m=float(new_xy[0]),
+            y_m=float(new_xy[1]),
+            camera_z_m=camera_z_m,
+            camera_x_yaw_rad=new_theta,
+        )
+        robot.move_hand(target)
+        image = robot.camera()
+        hand = robot.hand_pose()
+    assert reg is not None and estimate_xy is not None
+    final = planar_pose(float(estimate_xy[0]), float(estimate_xy[1]), table_z_m, estimate_theta)
+    return ServoResult(
+        table_T_object=final,
+        registration=reg,
+        iterations=iterations,
+        converged=converged,
+        residuals_m=tuple(residuals_m),
+        residuals_rad=tuple(residuals_rad),
+        estimates=tuple(estimates),
+        robot_time_s=robot.clock.now_s - start_time_s,
+        table_T_hand=hand,
+    )

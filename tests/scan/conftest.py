@@ -1,0 +1,24 @@
+"""Fixtures for the scan tests: a simulated robot with the table texture cached per session."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from moc.sim.robot import SimRobot
+from moc.sim.workcell import SimConfig
+
+
+@pytest.fixture(scope="session")
+def scan_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A per-session cache folder for the table texture."""
+    return str(tmp_path_factory.mktemp("moc_scan_cache"))
+
+
+@pytest.fixture()
+def robot(scan_cache_dir: str) -> Iterator[SimRobot]:
+    """A fresh simulated robot at home, gripper open, no objects."""
+    sim = SimRobot(SimConfig(cache_dir=scan_cache_dir))
+    yield sim
+    sim.workcell.close()
