@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from moc.errors import ProposalError
+
 RESULTS = Path(__file__).resolve().parent / "results" / "detection.json"
 UTENSILS_YCB = ("ycb:030_fork", "ycb:031_spoon", "ycb:032_knife")
 
@@ -64,7 +66,13 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
     t0 = time.perf_counter()
     xa, ya = float(rng.uniform(-0.04, 0.10)), float(rng.uniform(-0.25, 0.19))
     inst = cell.add_object(name, x_m=xa, y_m=ya, yaw_rad=float(rng.uniform(-math.pi, math.pi)))
-    out: dict[str, Any] = {"index": index, "name": name, "sources": set(), "errors": 0}
+    out: dict[str, Any] = {
+        "index": index,
+        "name": name,
+        "sources": set(),
+        "errors": {"train": 0, "dev": 0, "test": 0},
+        "error_kinds": {},
+    }
     try:
         parts: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
         crops: list[np.ndarray] = []
@@ -80,7 +88,12 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
 
         pos = cell.object_pose(inst).position_m
         for pose in views.scan_camera_poses((pos[0], pos[1]), rng, n_positions=n_positions):
-            add("train", views.render_view(cell, inst, pose, crop=crop))
+            try:
+                add("train", views.render_view(cell, inst, pose, crop=crop))
+            except ProposalError as error:  # a view the scan would also skip
+                out["errors"]["train"] += 1
+                kind = f"train:{type(error).__name__}"
+                out["error_kinds"][kind] = out["error_kinds"].get(kind, 0) + 1
         # Held out: the object moved to a new pose, new camera poses and lighting.
         xb, yb = float(rng.uniform(-0.04, 0.10)), float(rng.uniform(-0.25, 0.19))
         cell.set_object_pose(inst, cell.resting_pose(xb, yb, float(rng.uniform(-math.pi, math.pi))))
@@ -94,8 +107,10 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
                             cell, inst, pose, light=views.random_lighting(rng), crop=crop
                         ),
                     )
-                except Exception:  # a proposal failure is counted, not hidden
-                    out["errors"] += 1
+                except ProposalError as error:  # counted as a miss below, not hidden
+                    out["errors"][split] += 1
+                    kind = f"{split}:{type(error).__name__}"
+                    out["error_kinds"][kind] = out["error_kinds"].get(kind, 0) + 1
     finally:
         cell.remove_object(inst)
     for split, (counts, hists) in parts.items():
@@ -145,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="N = 10 and 40, few views")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--crop", choices=("truth", "proposal", "auto"), default="truth")
+    parser.add_argument("--crop", choices=("truth", "proposal"), default="proposal")
     parser.add_argument(
         "--large-positions",
         type=int,
@@ -199,7 +214,12 @@ def main(argv: list[str] | None = None) -> int:
     render_s = time.perf_counter() - wall0
     data.sort(key=lambda d: d["index"])
     sources = sorted(set().union(*(d["sources"] for d in data)))
-    proposal_errors = sum(d["errors"] for d in data)
+    proposal_errors: dict[str, int] = {
+        split: sum(d["errors"][split] for d in data) for split in ("train", "dev", "test")
+    }
+    for d in data:
+        for kind, count in d["error_kinds"].items():
+            proposal_errors[kind] = proposal_errors.get(kind, 0) + count
 
     # --- choose settings on the dev split at N = full_n (never on the test split)
     dev_data = data[:full_n]
@@ -224,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
         det = build(chosen, subset, vpo)
         vecs, truth = queries(det, subset, "test")
         acc, preds = evaluate(det, vecs, truth)
+        # End to end, a held-out view whose proposal failed is a miss.
+        failed = sum(d["errors"]["test"] for d in subset)
+        acc_e2e = acc * len(truth) / max(1, len(truth) + failed)
         colour_only = build(replace(chosen, colour_weight=1.0), subset, vpo)
         acc_col, _ = evaluate(colour_only, *queries(colour_only, subset, "test"))
         bow_only = build(replace(chosen, colour_weight=0.0), subset, vpo)
@@ -245,7 +268,9 @@ def main(argv: list[str] | None = None) -> int:
             "train_vectors": len(det),
             "train_views_per_object": vpo or full_positions * 8,
             "queries": len(truth),
-            "top1": round(acc, 4),
+            "top1": round(acc_e2e, 4),
+            "top1_given_a_box": round(acc, 4),
+            "proposal_failures": failed,
             "top1_colour_only": round(acc_col, 4),
             "top1_bow_only": round(acc_bow, 4),
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 2),

@@ -72,23 +72,120 @@ def _demo_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _demo_run(args: argparse.Namespace) -> int:
+    from moc.model import format_summary, validate_model
     from moc.sim.snapshot import take_snapshot
+    from moc.sim.workflows import scan_in_sim
 
     args.out.mkdir(parents=True, exist_ok=True)
     image_path = args.out / "wrist.png"
-    summary = take_snapshot(
+    snapshot = take_snapshot(
         object_name=args.object,
         out_path=image_path,
         hand_height_m=0.40,
         yaw_deg=0.0,
         seed=args.seed,
     )
+    model_dir = args.out / "models" / args.object.replace(":", "_")
+    scan = scan_in_sim(
+        object_name=args.object,
+        kind="basic",
+        out=model_dir,
+        seed=args.seed,
+        overwrite=True,
+        progress=_progress_printer(not args.json),
+    )
     if args.json:
-        _print_summary(summary, as_json=True)
-    else:
-        print("moc demo: simulated Baxter workcell (MuJoCo), wrist camera over an object")
-        _print_summary(summary, as_json=False)
-        print(f"wrote the wrist image to {image_path.resolve()}")
+        _print_summary({"snapshot": snapshot, "scan": scan}, as_json=True)
+        return 0
+    print("moc demo: simulated Baxter workcell (MuJoCo)")
+    print(f"wrote the wrist image to {image_path.resolve()}")
+    print(f"basic scan of {args.object}:")
+    _print_summary(scan, as_json=False)
+    print(format_summary(validate_model(model_dir)))
+    return 0
+
+
+def _progress_printer(enabled: bool) -> Callable[[str, int, int], None] | None:
+    """A progress callback drawing one updating line per phase on stderr."""
+    if not enabled:
+        return None
+    last: dict[str, int] = {}
+
+    def report(phase: str, done: int, total: int) -> None:
+        if last.get(phase) == done:
+            return
+        last[phase] = done
+        width = 30
+        filled = width if total <= 0 else int(width * done / total)
+        end = "\n" if done >= total else ""
+        print(
+            f"\r  {phase:<13}[{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
+            end=end,
+            file=sys.stderr,
+            flush=True,
+        )
+
+    return report
+
+
+def _scan_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--object", required=True, help="object to scan, e.g. ycb:025_mug")
+    parser.add_argument("--kind", choices=("basic", "minimal"), default="basic", help="scan kind")
+    parser.add_argument("--out", required=True, type=Path, help="model folder to write")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulation and scan")
+    parser.add_argument("--force", action="store_true", help="replace an existing model folder")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _scan_run(args: argparse.Namespace) -> int:
+    from moc.sim.workflows import scan_in_sim
+
+    summary = scan_in_sim(
+        object_name=args.object,
+        kind=args.kind,
+        out=args.out,
+        seed=args.seed,
+        overwrite=args.force,
+        progress=_progress_printer(not args.quiet and not args.json),
+    )
+    _print_summary(summary, as_json=args.json)
+    return 0
+
+
+def _detect_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--model", required=True, action="append", type=Path, help="model folder (repeatable)"
+    )
+    parser.add_argument(
+        "--object",
+        action="append",
+        help="object to put on the table (repeatable; default: the models' objects)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scene")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _detect_run(args: argparse.Namespace) -> int:
+    from moc.sim.workflows import detect_in_sim
+
+    summary = detect_in_sim(models=args.model, objects=args.object, seed=args.seed)
+    _print_summary(summary, as_json=args.json)
+    return 0
+
+
+def _localize_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", required=True, type=Path, help="model folder of the object")
+    parser.add_argument("--object", help="object to put on the table (default: the model's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the placement")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _localize_run(args: argparse.Namespace) -> int:
+    from moc.sim.workflows import localize_in_sim
+
+    summary = localize_in_sim(model_path=args.model, object_name=args.object, seed=args.seed)
+    _print_summary(summary, as_json=args.json)
     return 0
 
 
@@ -109,6 +206,27 @@ COMMANDS: tuple[Command, ...] = (
         example="moc sim snapshot --object ycb:025_mug --out img.png",
         add_arguments=_snapshot_args,
         run=_snapshot_run,
+    ),
+    Command(
+        words=("scan",),
+        help="scan an object in the simulated workcell and write its model folder",
+        example="moc scan --object ycb:025_mug --kind basic --out models/mug --json",
+        add_arguments=_scan_args,
+        run=_scan_run,
+    ),
+    Command(
+        words=("detect",),
+        help="put objects on the simulated table and find them with the given models",
+        example="moc detect --model models/mug --model models/bowl",
+        add_arguments=_detect_args,
+        run=_detect_run,
+    ),
+    Command(
+        words=("localize",),
+        help="put an object at a random pose and localize it by visual servoing",
+        example="moc localize --model models/mug --seed 3",
+        add_arguments=_localize_args,
+        run=_localize_run,
     ),
     Command(
         words=("model", "validate"),

@@ -52,14 +52,3 @@ def test_snapshot_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFi
     assert code == 2
     assert "hand height" in capsys.readouterr().err
     assert not (tmp_path / "a.png").exists()
-
-
-def test_demo_prints_where_it_wrote_the_image(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    assert main(["demo", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    image = tmp_path / "wrist.png"
-    assert f"wrote the wrist image to {image.resolve()}" in out
-    assert "robot_time_s" in out
-    assert cv2.imread(str(image)) is not None

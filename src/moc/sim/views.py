@@ -9,12 +9,11 @@ ground-truth bounding box.
 
 from __future__ import annotations
 
-import importlib
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,12 +21,13 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError
 from moc.geometry import Pose, crane_pose
 from moc.model import BoundingBox
+from moc.perception.proposals import single_object
 from moc.sim.baxter import hand_T_camera
 from moc.sim.workcell import Workcell
 from moc.types import CameraIntrinsics
 
-CropSource = Literal["proposal", "truth", "auto"]
-CROP_SOURCES: tuple[str, ...] = ("proposal", "truth", "auto")
+CropSource = Literal["proposal", "truth"]
+CROP_SOURCES: tuple[str, ...] = ("proposal", "truth")
 
 # The basic scan (REFERENCE.md): one height, 8 yaw gears each perturbed by up to ±22.5°,
 # view centres within 7 cm of the object; 144 = 8 gears × 18 positions.
@@ -197,35 +197,6 @@ def footprint_box(
     return BoundingBox(x_px=x0, y_px=y0, width_px=x1 - x0, height_px=y1 - y0)
 
 
-def _proposal_function() -> Callable[..., Any] | None:
-    try:
-        module = importlib.import_module("moc.perception.proposals")
-    except ImportError:
-        return None
-    fn = getattr(module, "single_object", None)
-    return fn if callable(fn) else None
-
-
-def _as_box(result: Any) -> BoundingBox:
-    """Accept a BoundingBox or any box-like result of single_object."""
-    box = getattr(result, "bbox_px", None) or getattr(result, "box", None) or result
-    if isinstance(box, BoundingBox):
-        return box
-    for names in (("x_px", "y_px", "width_px", "height_px"), ("x", "y", "width", "height")):
-        if all(hasattr(box, n) for n in names):
-            x, y, w, h = (int(getattr(box, n)) for n in names)
-            return BoundingBox(x_px=x, y_px=y, width_px=w, height_px=h)
-    if isinstance(box, tuple | list) and len(box) == 4:
-        x, y, w, h = (int(v) for v in box)
-        return BoundingBox(x_px=x, y_px=y, width_px=w, height_px=h)
-    raise ConfigError(f"cannot read a bounding box from single_object's result {result!r}")
-
-
-def proposals_available() -> bool:
-    """Whether moc.perception.proposals.single_object exists in this checkout."""
-    return _proposal_function() is not None
-
-
 @dataclass(frozen=True, kw_only=True, eq=False)
 class ObjectView:
     """One rendered view: the crop, its box in the full image, the camera, the box's source."""
@@ -243,25 +214,22 @@ def render_view(
     table_T_camera: Pose,
     *,
     light: Lighting | None = None,
-    crop: CropSource = "truth",
+    crop: CropSource = "proposal",
     margin_px: int = 4,
     keep_image: bool = False,
 ) -> ObjectView:
     """Render the wrist camera's full frame at table_T_camera and crop the object.
 
     crop="proposal" uses moc.perception.proposals.single_object on the frame (the real
-    pipeline; its errors propagate), "truth" the projected ground-truth box, "auto" the
-    proposal when that module exists, else the truth box.
+    pipeline; its errors propagate), "truth" the projected ground-truth box (for
+    measuring the detector apart from the proposals).
     """
     if crop not in CROP_SOURCES:
         raise ConfigError(f"crop must be one of {', '.join(CROP_SOURCES)}, got {crop!r}")
     with lighting(workcell, light or DEFAULT_LIGHTING):
         rgb = workcell.render(table_T_camera, show_robot=False)
-    proposer = _proposal_function() if crop in ("proposal", "auto") else None
-    if crop == "proposal" and proposer is None:
-        raise ConfigError("crop='proposal' needs moc.perception.proposals.single_object")
-    if proposer is not None:
-        box, source = _as_box(proposer(rgb)), "proposal"
+    if crop == "proposal":
+        box, source = single_object(rgb), "proposal"
     else:
         box, source = (
             footprint_box(workcell, instance, table_T_camera, margin_px=margin_px),

@@ -1,0 +1,248 @@
+"""The command line's simulated jobs: scan an object, detect objects, localize one.
+
+The robot decides from its own sensors only; simulator ground truth is read here solely to
+report how well it did, and is labelled as truth in every summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from moc.errors import ConfigError
+from moc.geometry import Pose
+from moc.model import ObjectModel, read_model, write_model
+from moc.perception.detector import Detector
+from moc.perception.registration import registered_frame
+from moc.scan.basic import scan_object
+from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
+from moc.sim.procedural import moc_cache_dir
+from moc.sim.robot import SimRobot
+from moc.sim.workcell import SimConfig
+from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
+from moc.tasks.servo import servo_to_object
+
+ProgressCallback = Callable[[str, int, int], None]
+
+# Where sim scans record the object's true pose (for scoring later runs, never for decisions).
+SIM_TRUTH_KEY = "sim_truth"
+# Objects the operator puts down stay this far apart (centre to centre).
+_MIN_SEPARATION_M = 0.14
+# The hand clears the object's top by this much when servoing above it.
+_SERVO_CLEARANCE_M = 0.04
+_CAMERA_ABOVE_HAND_M = 0.105
+
+
+def scan_in_sim(
+    *,
+    object_name: str,
+    kind: str,
+    out: Path,
+    seed: int = 0,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+) -> dict[str, object]:
+    """Scan object_name on the simulated Baxter and write the model folder at out."""
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise ConfigError(f"{out} already exists; pass --force to replace it")
+    robot = SimRobot(SimConfig(seed=seed))
+    try:
+        result = scan_object(
+            robot,
+            object_name,
+            kind=kind,
+            seed=seed,
+            progress=progress,
+            calibration_cache_dir=moc_cache_dir() / "calibration",
+        )
+        truth = robot.workcell.object_pose(robot.operator.instance(object_name))
+    finally:
+        robot.workcell.close()
+    meta = result.model.metadata
+    attributes = dict(meta.attributes)
+    attributes[SIM_TRUTH_KEY] = {
+        "note": "simulator ground truth at scan time, for scoring only",
+        "table_T_object": {k: list(v) for k, v in truth.to_dict().items()},
+    }
+    model = dataclasses.replace(
+        result.model, metadata=dataclasses.replace(meta, attributes=attributes)
+    )
+    path = write_model(model, out, overwrite=overwrite)
+    return {"model": str(path), "model_id": meta.id, **result.summary()}
+
+
+def _label(model: ObjectModel, taken: set[str]) -> str:
+    label = model.metadata.name
+    if label in taken:
+        label = f"{label}#{model.metadata.id[:8]}"
+    taken.add(label)
+    return label
+
+
+def _model_object(model: ObjectModel) -> str:
+    name = model.metadata.attributes.get("object", model.metadata.name)
+    return str(name)
+
+
+def _random_placements(
+    count: int, rng: np.random.Generator, *, margin_m: float = 0.04
+) -> list[tuple[float, float, float]]:
+    """count (x, y, yaw) placements inside WORKSPACE, at least _MIN_SEPARATION_M apart."""
+    placed: list[tuple[float, float, float]] = []
+    for _ in range(2000):
+        if len(placed) == count:
+            return placed
+        x = float(rng.uniform(WORKSPACE.x_min_m + margin_m, WORKSPACE.x_max_m - margin_m))
+        y = float(rng.uniform(WORKSPACE.y_min_m + margin_m, WORKSPACE.y_max_m - margin_m))
+        if all(math.dist((x, y), p[:2]) >= _MIN_SEPARATION_M for p in placed):
+            placed.append((x, y, float(rng.uniform(-math.pi, math.pi))))
+    raise ConfigError(f"cannot place {count} objects {_MIN_SEPARATION_M} m apart in the workspace")
+
+
+def detect_in_sim(
+    *, models: Sequence[Path], objects: Sequence[str] | None = None, seed: int = 0
+) -> dict[str, object]:
+    """Put objects on the simulated table, find them with the models' detector, report."""
+    loaded = [read_model(Path(p)) for p in models]
+    detector = Detector()
+    taken: set[str] = set()
+    labels = []
+    for model in loaded:
+        label = _label(model, taken)
+        add_model_to_detector(detector, model, label=label)
+        labels.append(label)
+    names = list(objects) if objects else [_model_object(m) for m in loaded]
+    rng = np.random.default_rng(seed)
+    robot = SimRobot(SimConfig(seed=seed))
+    try:
+        placements = _random_placements(len(names), rng)
+        for name, (x, y, yaw) in zip(names, placements, strict=True):
+            robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+        views = overhead_view_points(
+            (WORKSPACE.x_min_m, WORKSPACE.x_max_m), (WORKSPACE.y_min_m, WORKSPACE.y_max_m)
+        )
+        found = detect_objects(robot, detector, views)
+        truth = {
+            name: robot.workcell.object_pose(robot.operator.instance(name)).position_m[:2]
+            for name in names
+        }
+        rows = []
+        for det in found:
+            nearest = min(truth, key=lambda n: float(np.linalg.norm(truth[n] - det.xy_m)))
+            rows.append(
+                {
+                    "label": det.label,
+                    "score": round(det.score, 3),
+                    "xy_m": [round(v, 4) for v in det.xy_m],
+                    "box_px": [det.box.x_px, det.box.y_px, det.box.width_px, det.box.height_px],
+                    "runner_up": det.matches[1].label if len(det.matches) > 1 else None,
+                    "truth_nearest_object": nearest,
+                    "truth_distance_m": round(float(np.linalg.norm(truth[nearest] - det.xy_m)), 4),
+                }
+            )
+        model_of = dict(zip([_model_object(m) for m in loaded], labels, strict=True))
+        correct = sum(
+            1 for row in rows if model_of.get(str(row["truth_nearest_object"])) == row["label"]
+        )
+        return {
+            "models": labels,
+            "objects_on_table": names,
+            "views": len(views),
+            "detections": rows,
+            "detected": len(rows),
+            "correct_labels_truth": correct,
+            "robot_time_s": round(robot.clock.now_s, 3),
+            "human_time_s": round(robot.operator.clock.now_s, 3),
+        }
+    finally:
+        robot.workcell.close()
+
+
+def _servo_height_m(model: ObjectModel) -> float:
+    """The lowest registration height whose hand clears the object's top (if known)."""
+    top = model.metadata.attributes.get("object_top_z_m")
+    heights = sorted(c.height_m for c in model.registration)
+    reachable = [h for h in heights if h - _CAMERA_ABOVE_HAND_M <= WORKSPACE_MAX_HAND_Z_M]
+    if not reachable:
+        raise ConfigError(f"no registration height of model {model.metadata.id} is reachable")
+    if isinstance(top, int | float):
+        safe = [h for h in reachable if h - _CAMERA_ABOVE_HAND_M >= top + _SERVO_CLEARANCE_M]
+        return safe[0] if safe else reachable[-1]
+    return reachable[-1]
+
+
+def localize_in_sim(
+    *, model_path: Path, object_name: str | None = None, seed: int = 0
+) -> dict[str, object]:
+    """Put the model's object at a random pose; find it, servo onto it, report the estimate."""
+    model = read_model(Path(model_path))
+    if not model.registration:
+        raise ConfigError(f"model {model_path} has no registration crops to localize with")
+    name = object_name or _model_object(model)
+    rng = np.random.default_rng(seed)
+    robot = SimRobot(SimConfig(seed=seed))
+    try:
+        (x, y, yaw) = _random_placements(1, rng, margin_m=0.05)[0]
+        robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+        detector = Detector()
+        add_model_to_detector(detector, model, label=model.metadata.name)
+        views = overhead_view_points(
+            (WORKSPACE.x_min_m, WORKSPACE.x_max_m), (WORKSPACE.y_min_m, WORKSPACE.y_max_m)
+        )
+        found = detect_objects(robot, detector, views)
+        if not found:
+            raise ConfigError(f"no object found on the table to localize {name} on")
+        start = found[0].xy_m
+        servo = servo_to_object(
+            robot,
+            model.registration,
+            start_xy_m=start,
+            yaw_rad=0.0,
+            height_m=_servo_height_m(model),
+        )
+        estimate = servo.table_T_object
+        summary: dict[str, object] = {
+            "object": name,
+            "model_id": model.metadata.id,
+            "detected_at_xy_m": [round(v, 4) for v in start],
+            "x_m": round(float(estimate.position_m[0]), 4),
+            "y_m": round(float(estimate.position_m[1]), 4),
+            "theta_deg": round(math.degrees(crane_yaw_of(estimate)), 2),
+            "template_height_m": round(
+                model.registration[servo.registration.template_index].height_m, 3
+            ),
+            "servo_iterations": servo.iterations,
+            "converged": servo.converged,
+            "score": round(servo.registration.score, 3),
+            "robot_time_s": round(robot.clock.now_s, 3),
+            "human_time_s": round(robot.operator.clock.now_s, 3),
+        }
+        truth_info = model.metadata.attributes.get(SIM_TRUTH_KEY)
+        if isinstance(truth_info, dict) and "table_T_object" in truth_info:
+            scan_T = Pose.from_dict(truth_info["table_T_object"])  # type: ignore[arg-type]
+            now_T = robot.workcell.object_pose(robot.operator.instance(name))
+            frame = registered_frame(model.registration[servo.registration.template_index])
+            true_frame = now_T @ scan_T.inverse() @ frame
+            pos_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
+            yaw_err = math.degrees(
+                abs(
+                    (crane_yaw_of(true_frame) - crane_yaw_of(estimate) + math.pi) % (2 * math.pi)
+                    - math.pi
+                )
+            )
+            summary["truth_pos_err_mm"] = round(pos_err * 1000.0, 2)
+            summary["truth_yaw_err_deg"] = round(yaw_err, 2)
+        return summary
+    finally:
+        robot.workcell.close()
+
+
+def crane_yaw_of(table_T_frame: Pose) -> float:
+    """Yaw (rad) of a planar frame (z up): the angle of its x axis in the table plane."""
+    x_axis = table_T_frame.rotation[:, 0]
+    return math.atan2(float(x_axis[1]), float(x_axis[0]))
