@@ -162,6 +162,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--crop", choices=("truth", "proposal"), default="proposal")
     parser.add_argument(
+        "--max-n",
+        type=int,
+        choices=(100, 1000),
+        default=1000,
+        help="largest corpus size to measure (100 skips the ~30 min N = 1000 part)",
+    )
+    parser.add_argument(
         "--large-positions",
         type=int,
         default=2,
@@ -173,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     from moc.perception.detector import DetectorConfig
     from moc.sim.procedural import procedural_category
 
-    sizes = (10, 40) if args.quick else (10, 100, 1000)
+    sizes = (10, 40) if args.quick else tuple(n for n in (10, 100, 1000) if n <= args.max_n)
     full_n = 40 if args.quick else 100  # objects scanned with the full 144 views
     full_positions = 6 if args.quick else 18
     n_test_full, n_dev_full = (3, 2) if args.quick else (5, 2)

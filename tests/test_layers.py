@@ -1,11 +1,27 @@
-"""The core never imports MuJoCo (or a web framework): checked in a fresh interpreter."""
+"""Above the Robot interface nothing imports MuJoCo (or a web framework): a fresh interpreter."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 
-CORE_MODULES = ["moc.geometry", "moc.types", "moc.errors", "moc.robot", "moc.model"]
+CORE_MODULES = [
+    "moc.geometry",
+    "moc.types",
+    "moc.errors",
+    "moc.fileio",
+    "moc.robot",
+    "moc.model",
+    "moc.perception.proposals",
+    "moc.perception.heightmap",
+    "moc.perception.grasps",
+    "moc.perception.detector",
+    "moc.perception.registration",
+    "moc.scan.basic",
+    "moc.scan.build",
+    "moc.tasks.servo",
+    "moc.tasks.scene",
+]
 FORBIDDEN = ["mujoco", "fastapi", "sqlalchemy"]
 
 

@@ -16,8 +16,6 @@ poses it reports for the hand, the camera and the range sensor) and what its sen
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -30,6 +28,7 @@ import yaml
 from numpy.typing import NDArray
 
 from moc.errors import ConfigError
+from moc.fileio import atomic_write_bytes
 from moc.geometry import Pose, crane_pose
 from moc.robot.interface import Robot
 from moc.types import Image, RangeSample
@@ -157,18 +156,8 @@ class Calibration:
 def save_calibration(calibration: Calibration, path: Path | str) -> Path:
     """Write the calibration as YAML through a temporary file and a rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     text = yaml.safe_dump(calibration.to_dict(), sort_keys=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, text.encode("utf-8"))
     return path
 
 

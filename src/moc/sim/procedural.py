@@ -8,8 +8,6 @@ once into the moc cache directory.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +19,7 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from moc.errors import AssetError, ConfigError
+from moc.fileio import atomic_write_bytes, moc_cache_dir
 from moc.geometry import matrix_to_quat, quat_to_matrix
 from moc.sim.objects import PREFIX_TOKEN, VISUAL_GROUP, ObjectSpec
 
@@ -50,16 +49,6 @@ _IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 def list_procedural_categories() -> list[str]:
     """The categories `proc:<category>:<seed>` accepts."""
     return list(PROCEDURAL_CATEGORIES)
-
-
-def moc_cache_dir() -> Path:
-    """$MOC_CACHE_DIR, else $XDG_CACHE_HOME/moc, else ~/.cache/moc (not created here)."""
-    explicit = os.environ.get("MOC_CACHE_DIR")
-    if explicit:
-        return Path(explicit).expanduser().resolve()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-    return (base / "moc").resolve()
 
 
 def procedural_category(seed: int) -> str:
@@ -678,12 +667,7 @@ def _texture_file(seed: int, style: str, palette: str) -> Path:
     if not ok:
         raise AssetError(f"could not encode the procedural texture {path.name}")
     try:
-        directory.mkdir(parents=True, exist_ok=True)
-        # Write beside the target and rename, so a concurrent reader never sees half a file.
-        fd, tmp_name = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=directory)
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(encoded.tobytes())
-        os.replace(tmp_name, path)
+        atomic_write_bytes(path, bytes(encoded.tobytes()))
     except OSError as exc:
         raise AssetError(
             f"cannot write procedural texture {path} ({exc}); set MOC_CACHE_DIR to a "

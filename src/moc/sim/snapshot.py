@@ -3,39 +3,16 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import time
 from pathlib import Path
 
-import cv2
-import numpy as np
-
 from moc.errors import ConfigError
+from moc.fileio import write_png_atomic
 from moc.geometry import crane_pose, crane_yaw
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M, hand_T_camera
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.types import Image
-
-
-def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
-    """Write an RGB (H, W, 3) uint8 image as PNG via a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise ConfigError(f"could not encode a PNG for {path}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data.tobytes())
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def take_snapshot(

@@ -8,9 +8,7 @@ recompiles the model and carries the arm, gripper and other objects' state acros
 from __future__ import annotations
 
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from moc.errors import CollisionError, ConfigError
+from moc.fileio import moc_cache_dir, write_png_atomic
 from moc.geometry import FloatArray, Pose, rot_z
 from moc.sim import baxter
 from moc.sim.baxter import WORKSPACE, Workspace
@@ -95,10 +94,7 @@ class SimConfig:
 
 
 def _cache_dir(config_dir: str | None) -> Path:
-    if config_dir:
-        return Path(config_dir)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "moc"
+    return Path(config_dir) if config_dir else moc_cache_dir()
 
 
 def _table_texture(seed: int, size_px: int) -> NDArray[np.uint8]:
@@ -166,19 +162,7 @@ def table_texture_path(seed: int = 0, cache_dir: str | None = None) -> Path:
     path = folder / f"table_texture_v{_TEXTURE_VERSION}_s{seed}_{_TEXTURE_SIZE_PX}.png"
     if path.is_file():
         return path
-    folder.mkdir(parents=True, exist_ok=True)
-    rgb = _table_texture(seed, _TEXTURE_SIZE_PX)
-    ok, encoded = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise ConfigError(f"could not encode the table texture for {path}")
-    fd, tmp = tempfile.mkstemp(prefix=".table_", suffix=".png", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(encoded.tobytes())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_png_atomic(path, _table_texture(seed, _TEXTURE_SIZE_PX))
     return path
 
 

@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from moc.errors import ConfigError
+from moc.fileio import moc_cache_dir
 from moc.geometry import Pose
 from moc.model import ObjectModel, read_model, write_model
 from moc.perception.detector import Detector
 from moc.perception.registration import registered_frame
 from moc.scan.basic import scan_object
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
-from moc.sim.procedural import moc_cache_dir
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
