@@ -56,7 +56,7 @@ def test_view_crops_the_object_and_lighting_is_restored(cell: Workcell) -> None:
         inside = red[box.y_px : box.y_px + box.height_px, box.x_px : box.x_px + box.width_px]
         assert inside.mean() > 0.3 and inside.sum() > 0.95 * red.sum()
         dark = views.Lighting(top_scale=0.3, side_scale=0.3, headlight_scale=0.3)
-        dim = views.render_view(cell, inst, pose, light=dark)
+        dim = views.render_view(cell, inst, pose, light=dark, crop="truth")
         assert dim.crop.mean() < 0.8 * view.crop.mean()
         assert np.array_equal(cell.model.light_diffuse, saved)
         with pytest.raises(ConfigError, match="crop must be one of"):
@@ -75,11 +75,15 @@ def test_detector_on_rendered_procedural_objects(cell: Workcell) -> None:
         inst = cell.add_object(name, x_m=0.03, y_m=-0.02, yaw_rad=float(rng.uniform(-3, 3)))
         try:
             poses = views.scan_camera_poses((0.03, -0.02), rng, n_positions=1)
-            det.add_object(name, [views.render_view(cell, inst, p).crop for p in poses])
+            det.add_object(
+                name, [views.render_view(cell, inst, p, crop="truth").crop for p in poses]
+            )
             cell.set_object_pose(inst, cell.resting_pose(0.06, 0.05, float(rng.uniform(-3, 3))))
             for p in views.heldout_camera_poses((0.06, 0.05), rng, n=3):
                 light = views.random_lighting(rng)
-                held.append((name, views.render_view(cell, inst, p, light=light).crop))
+                held.append(
+                    (name, views.render_view(cell, inst, p, light=light, crop="truth").crop)
+                )
         finally:
             cell.remove_object(inst)
     top1 = np.mean([det.predict(crop, top=1)[0].label == name for name, crop in held])
