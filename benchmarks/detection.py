@@ -56,6 +56,43 @@ def _worker_init(crop: str) -> None:
     _STATE["crop"] = crop
 
 
+def scene_query(cell: Any, inst: str, pose: Any, frame: Any) -> tuple[Any, str, int]:
+    """(the object's query view or None, outcome, spurious boxes) of one full held-out frame.
+
+    Boxes are moc.perception.proposals.propose_objects minus those touching the border (the
+    robot's detection step skips them); the object's box is the one covering the projection
+    of its bounding-box centre (the smallest if several). Outcomes: "proposed",
+    "cut_by_border" (only a border-touching box covers the centre), "not_proposed".
+    """
+    from moc.perception.proposals import border_sides, propose_objects
+    from moc.sim import views
+
+    rgb = frame.image
+    boxes = propose_objects(rgb)
+    inner = [b for b in boxes if not border_sides(b, rgb.shape[:2])]
+    ez = cell.object_spec(inst).extents_m[2]
+    centre_table = cell.object_pose(inst).matrix() @ np.array([0.0, 0.0, ez / 2.0, 1.0])
+    centre_camera = pose.inverse().matrix() @ centre_table
+    k = views.workcell_intrinsics(cell)
+    u = k.fx_px * centre_camera[0] / centre_camera[2] + k.cx_px
+    v = k.fy_px * centre_camera[1] / centre_camera[2] + k.cy_px
+
+    def covers(b: Any) -> bool:
+        return bool(b.x_px <= u < b.x_px + b.width_px and b.y_px <= v < b.y_px + b.height_px)
+
+    hits = sorted((b for b in inner if covers(b)), key=lambda b: b.width_px * b.height_px)
+    spurious = len(inner) - len(hits[:1])
+    if not hits:
+        outcome = "cut_by_border" if any(covers(b) for b in boxes) else "not_proposed"
+        return None, outcome, spurious
+    box = hits[0]
+    patch = rgb[box.y_px : box.y_px + box.height_px, box.x_px : box.x_px + box.width_px]
+    view = views.ObjectView(
+        crop=np.ascontiguousarray(patch), bbox_px=box, table_T_camera=pose, box_source="scene"
+    )
+    return view, "proposed", spurious
+
+
 def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, Any]:
     """Render and describe one object's training, dev and test views (in a worker)."""
     from moc.sim import views
@@ -71,6 +108,9 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
         "name": name,
         "sources": set(),
         "errors": {"train": 0, "dev": 0, "test": 0},
+        "spurious": {"dev": 0, "test": 0},
+        "test_in_frame": [],  # per test query: the object lies wholly inside the frame
+        "test_failed_in_frame": 0,
         "error_kinds": {},
     }
     try:
@@ -100,17 +140,36 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
         pos = cell.object_pose(inst).position_m
         for split, n in (("dev", n_dev), ("test", n_test)):
             for pose in views.heldout_camera_poses((pos[0], pos[1]), rng, n=n):
-                try:
-                    add(
-                        split,
-                        views.render_view(
-                            cell, inst, pose, light=views.random_lighting(rng), crop=crop
-                        ),
-                    )
-                except ProposalError as error:  # counted as a miss below, not hidden
+                light = views.random_lighting(rng)
+                if crop == "truth":
+                    add(split, views.render_view(cell, inst, pose, light=light, crop="truth"))
+                    continue
+                # As the robot detects (moc.tasks.scene.detect_in_image): every proposal
+                # not cut by the border is a query; the object's is the one covering its
+                # projected centre. No such box is a miss, counted below, not hidden.
+                frame = views.render_view(
+                    cell, inst, pose, light=light, crop="truth", keep_image=True
+                )
+                query, outcome, spurious = scene_query(cell, inst, pose, frame)
+                out["spurious"][split] += spurious
+                assert frame.image is not None  # keep_image=True
+                tb, (h_px, w_px) = frame.bbox_px, frame.image.shape[:2]
+                in_frame = (
+                    tb.x_px > 0
+                    and tb.y_px > 0
+                    and tb.x_px + tb.width_px < w_px
+                    and tb.y_px + tb.height_px < h_px
+                )
+                if query is None:
                     out["errors"][split] += 1
-                    kind = f"{split}:{type(error).__name__}"
+                    if split == "test" and in_frame:
+                        out["test_failed_in_frame"] += 1
+                    kind = f"{split}:{outcome}"
                     out["error_kinds"][kind] = out["error_kinds"].get(kind, 0) + 1
+                else:
+                    add(split, query)
+                    if split == "test":
+                        out["test_in_frame"].append(in_frame)
     finally:
         cell.remove_object(inst)
     for split, (counts, hists) in parts.items():
@@ -227,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     for d in data:
         for kind, count in d["error_kinds"].items():
             proposal_errors[kind] = proposal_errors.get(kind, 0) + count
+    spurious = {split: sum(d["spurious"][split] for d in data) for split in ("dev", "test")}
 
     # --- choose settings on the dev split at N = full_n (never on the test split)
     dev_data = data[:full_n]
@@ -254,6 +314,16 @@ def main(argv: list[str] | None = None) -> int:
         # End to end, a held-out view whose proposal failed is a miss.
         failed = sum(d["errors"]["test"] for d in subset)
         acc_e2e = acc * len(truth) / max(1, len(truth) + failed)
+        # The same over views that show the whole object (a robot's other views would
+        # see a cut-off object whole); empty when the boxes are ground truth.
+        in_frame = np.array([f for d in subset for f in d["test_in_frame"]], dtype=bool)
+        hits = np.array([p == t for p, t in zip(preds, truth, strict=True)])
+        failed_in = sum(d["test_failed_in_frame"] for d in subset)
+        acc_in_frame = (
+            float(hits[in_frame].sum()) / max(1, int(in_frame.sum()) + failed_in)
+            if len(in_frame) == len(hits)
+            else None
+        )
         colour_only = build(replace(chosen, colour_weight=1.0), subset, vpo)
         acc_col, _ = evaluate(colour_only, *queries(colour_only, subset, "test"))
         bow_only = build(replace(chosen, colour_weight=0.0), subset, vpo)
@@ -277,7 +347,10 @@ def main(argv: list[str] | None = None) -> int:
             "queries": len(truth),
             "top1": round(acc_e2e, 4),
             "top1_given_a_box": round(acc, 4),
+            "top1_object_in_frame": None if acc_in_frame is None else round(acc_in_frame, 4),
+            "queries_object_in_frame": int(in_frame.sum()) + failed_in,
             "proposal_failures": failed,
+            "spurious_proposals": sum(d["spurious"]["test"] for d in subset),
             "top1_colour_only": round(acc_col, 4),
             "top1_bow_only": round(acc_bow, 4),
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 2),
@@ -316,8 +389,9 @@ def main(argv: list[str] | None = None) -> int:
         "latency_p50_ms_n100": per_n[100]["latency_p50_ms"] if 100 in per_n else None,
         "latency_p95_ms_n100": per_n[100]["latency_p95_ms"] if 100 in per_n else None,
         "baseline_colour_only_top1_n100": per_n[full_n]["top1_colour_only"],
+        # Both given a box: the colour-only baseline is scored on the same query crops.
         "top1_ratio_vs_colour_only_n100": round(
-            per_n[full_n]["top1"] / max(1e-9, per_n[full_n]["top1_colour_only"]), 3
+            per_n[full_n]["top1_given_a_box"] / max(1e-9, per_n[full_n]["top1_colour_only"]), 3
         ),
         "utensil_top1": round(utensil_acc, 4),
     }
@@ -350,8 +424,14 @@ def main(argv: list[str] | None = None) -> int:
             "window measured only ~1.3x faster here: the shadow pass dominates)",
             "crop_boxes": sources,
             "crop_box_note": "truth = projected ground-truth bounding box of the object (fallback); "
-            "proposal = moc.perception.proposals.single_object",
+            "proposal = single_object for training views, the scene query path for held-out ones",
             "proposal_errors": proposal_errors,
+            "spurious_proposals": spurious,
+            "query_path": "held-out views as the robot detects (moc.tasks.scene.detect_in_image): "
+            "propose_objects on the full frame, boxes touching the border skipped; the query is "
+            "the box covering the object's projected centre; none = a miss (test:not_proposed, "
+            "test:cut_by_border); spurious_proposals = other non-border boxes in those frames "
+            "(the robot would classify them too); training views = single_object as the scan",
             "heldout": "object moved to a new pose; camera any yaw, within 10 cm, height 0.35-0.45 m; "
             "random lighting (moc.sim.views.random_lighting)",
             "render_and_describe_s": round(render_s, 1),
