@@ -36,14 +36,13 @@ from moc.geometry import Pose, crane_pose
 from moc.perception.registration import (
     Localizer,
     RegistrationConfig,
-    make_registration_crop,
     registered_frame,
 )
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M, hand_T_camera, hand_T_range
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.sim.ycb import available_ycb_objects
-from moc.tasks.servo import hand_pose_for_camera, servo_to_object
+from moc.tasks.servo import capture_registration_crops, servo_to_object
 
 RESULTS = Path(__file__).resolve().parent / "results" / "localization.json"
 SCAN_XY_M = (0.03, -0.03)
@@ -135,18 +134,14 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         top_used = (ir_origin_z_m() - IR_MAX_M) if top is None else top
         safe = [h for h in CAMERA_HEIGHTS_M if h - 0.105 >= top_used + CLEARANCE_M]
         safe = safe or [CAMERA_HEIGHTS_M[-1]]
-        crops = []
-        for h in safe:
-            robot.move_hand(
-                hand_pose_for_camera(
-                    hand_T_camera,
-                    x_m=SCAN_XY_M[0],
-                    y_m=SCAN_XY_M[1],
-                    camera_z_m=h,
-                    camera_x_yaw_rad=math.pi,
-                )
-            )
-            crops.append(make_registration_crop(robot.camera(), table_z_m=0.0))
+        crops = capture_registration_crops(
+            robot,
+            hand_T_camera,
+            x_m=SCAN_XY_M[0],
+            y_m=SCAN_XY_M[1],
+            camera_heights_m=safe,
+            camera_x_yaw_rad=math.pi,
+        )
         scan_T_object = robot.workcell.object_pose(inst)
         # Servo at the lowest safe height: the finest template that the hand can reach.
         servo_h = min(safe[0], WORKSPACE_MAX_HAND_Z_M + 0.105)

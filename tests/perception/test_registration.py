@@ -20,7 +20,7 @@ from moc.perception.registration import (
 from moc.sim.baxter import hand_T_camera
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
-from moc.tasks.servo import hand_pose_for_camera
+from moc.tasks.servo import capture_registration_crops, hand_pose_for_camera
 
 SCAN_XY_M = (0.03, -0.03)
 
@@ -32,18 +32,14 @@ def scanned(
     """A robot with a mug scanned at two heights: (robot, crops, scan-time object pose)."""
     robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
     robot.operator.place_object("ycb:025_mug", x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
-    crops = []
-    for camera_z_m in (0.255, 0.388):
-        robot.move_hand(
-            hand_pose_for_camera(
-                hand_T_camera,
-                x_m=SCAN_XY_M[0],
-                y_m=SCAN_XY_M[1],
-                camera_z_m=camera_z_m,
-                camera_x_yaw_rad=math.pi,
-            )
-        )
-        crops.append(make_registration_crop(robot.camera(), table_z_m=0.0))
+    crops = capture_registration_crops(
+        robot,
+        hand_T_camera,
+        x_m=SCAN_XY_M[0],
+        y_m=SCAN_XY_M[1],
+        camera_heights_m=(0.255, 0.388),
+        camera_x_yaw_rad=math.pi,
+    )
     scan_pose = robot.workcell.object_pose(robot.operator.instance("ycb:025_mug"))
     yield robot, crops, scan_pose
     robot.workcell.close()

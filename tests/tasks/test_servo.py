@@ -8,11 +8,11 @@ import pytest
 
 from moc.errors import ConfigError
 from moc.geometry import Pose
-from moc.perception.registration import make_registration_crop, registered_frame
+from moc.perception.registration import registered_frame
 from moc.sim.baxter import hand_T_camera
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
-from moc.tasks.servo import hand_pose_for_camera, servo_to_object
+from moc.tasks.servo import capture_registration_crops, servo_to_object
 
 SCAN_XY_M = (0.03, -0.03)
 
@@ -32,18 +32,14 @@ def test_servo_converges_on_moved_object(
     robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
     try:
         robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
-        crops = []
-        for camera_z_m in (0.255, 0.388, 0.522, 0.655):
-            robot.move_hand(
-                hand_pose_for_camera(
-                    hand_T_camera,
-                    x_m=SCAN_XY_M[0],
-                    y_m=SCAN_XY_M[1],
-                    camera_z_m=camera_z_m,
-                    camera_x_yaw_rad=math.pi,
-                )
-            )
-            crops.append(make_registration_crop(robot.camera(), table_z_m=0.0))
+        crops = capture_registration_crops(
+            robot,
+            hand_T_camera,
+            x_m=SCAN_XY_M[0],
+            y_m=SCAN_XY_M[1],
+            camera_heights_m=(0.255, 0.388, 0.522, 0.655),
+            camera_x_yaw_rad=math.pi,
+        )
         instance = robot.operator.instance(name)
         scan_pose = robot.workcell.object_pose(instance)
         robot.operator.place_object(name, x_m=x_m, y_m=y_m, yaw_rad=math.radians(yaw_deg))

@@ -26,6 +26,7 @@ from moc.model import RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     Registration,
+    make_registration_crop,
     pixel_ray_table,
     planar_pose,
     texture_height_m,
@@ -75,6 +76,36 @@ def hand_pose_for_camera(
     probe = crane_pose(0.0, 0.0, 0.0, hand_yaw)
     offset = probe.rotation @ hand_T_camera.position_m
     return crane_pose(x_m - offset[0], y_m - offset[1], camera_z_m - offset[2], hand_yaw)
+
+
+def capture_registration_crops(
+    robot: Robot,
+    hand_T_camera: Pose,
+    *,
+    x_m: float,
+    y_m: float,
+    camera_heights_m: Sequence[float],
+    camera_x_yaw_rad: float,
+    table_z_m: float = 0.0,
+) -> list[RegistrationCrop]:
+    """Registration crops with the camera straight over (x, y) at each camera height.
+
+    Magnification comes from the intrinsics and the camera height (no calibration); the
+    scan's own registration phase uses its calibrated magnification instead.
+    """
+    crops = []
+    for camera_z_m in camera_heights_m:
+        robot.move_hand(
+            hand_pose_for_camera(
+                hand_T_camera,
+                x_m=x_m,
+                y_m=y_m,
+                camera_z_m=camera_z_m,
+                camera_x_yaw_rad=camera_x_yaw_rad,
+            )
+        )
+        crops.append(make_registration_crop(robot.camera(), table_z_m=table_z_m))
+    return crops
 
 
 def servo_to_object(
