@@ -6,9 +6,14 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, NoObjectError
 from moc.model import DepthData
-from moc.perception.heightmap import HeightMap, accumulate_heightmap, heightmap_to_points
+from moc.perception.heightmap import (
+    HeightMap,
+    accumulate_heightmap,
+    footprint_centre_xy_m,
+    heightmap_to_points,
+)
 
 CENTRE_XY_M = (0.0317, -0.0452)
 
@@ -100,3 +105,20 @@ def test_bad_arguments_are_named() -> None:
         accumulate_heightmap(np.zeros((4, 2)), centre_xy_m=CENTRE_XY_M)
     with pytest.raises(ConfigError, match="valid choices: mean, median"):
         accumulate_heightmap(raster(block), centre_xy_m=CENTRE_XY_M, statistic="mode")
+
+
+def test_footprint_centre_finds_the_block() -> None:
+    # A block in the middle of a raster row: y is on the row, x within a reading or so.
+    hmap = accumulate_heightmap(raster(block, noise_m=0.002, seed=1), centre_xy_m=CENTRE_XY_M)
+    fine_xy = footprint_centre_xy_m(hmap, min_height_m=0.015)
+    assert fine_xy[0] == pytest.approx(CENTRE_XY_M[0] + 0.03, abs=0.0007)
+    assert fine_xy[1] == pytest.approx(CENTRE_XY_M[1], abs=0.0007)
+    coarse_xy = footprint_centre_xy_m(hmap, min_height_m=0.015, fine=False)
+    assert coarse_xy == pytest.approx((CENTRE_XY_M[0] + 0.03, CENTRE_XY_M[1]), abs=0.001)
+    # Shifting every reading shifts the footprint by as much.
+    shifted = raster(block) + np.array([0.004, -0.003, 0.0])
+    moved = footprint_centre_xy_m(accumulate_heightmap(shifted, centre_xy_m=CENTRE_XY_M))
+    assert moved[0] - fine_xy[0] == pytest.approx(0.004, abs=0.0007)
+    assert moved[1] == pytest.approx(CENTRE_XY_M[1] - 0.003, abs=0.0007)
+    with pytest.raises(NoObjectError, match=r"0\.05 m above"):
+        footprint_centre_xy_m(hmap, min_height_m=0.05)

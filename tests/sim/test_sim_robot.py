@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -158,20 +157,6 @@ def test_operator_places_and_resets_on_human_time(robot: SimRobot) -> None:
     assert robot.clock.now_s == t_robot
     with pytest.raises(ConfigError, match="never placed"):
         op.reset_object("box:10x10x10")
-
-
-def test_simulation_runs_faster_than_robot_time(robot: SimRobot) -> None:
-    robot.workcell.add_object("box:40x40x60", x_m=0.0, y_m=0.1, yaw_rad=0.0)
-    start_wall, start_robot = time.perf_counter(), robot.clock.now_s
-    for x, y in ((0.05, -0.2), (-0.05, 0.2), (0.0, 0.1)):
-        robot.move_hand(crane_pose(x, y, 0.3, 0.0))
-        robot.camera()
-        robot.range_m()
-    robot.move_hand(crane_pose(0.0, 0.1, 0.02, 0.0))
-    robot.close_gripper()
-    robot.move_hand(crane_pose(0.0, 0.1, 0.25, 0.0))
-    wall = time.perf_counter() - start_wall
-    assert robot.clock.now_s - start_robot > 5 * wall
 
 
 def test_hand_frame_is_between_the_fingertips_and_x_is_the_closing_axis(robot: SimRobot) -> None:

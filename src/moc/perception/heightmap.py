@@ -16,13 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, NoObjectError
 from moc.model import DepthData
 
 __all__ = [
     "COARSE_STATISTICS",
     "HeightMap",
     "accumulate_heightmap",
+    "footprint_centre_xy_m",
     "heightmap_to_points",
 ]
 
@@ -171,3 +172,29 @@ def heightmap_to_points(
     return np.stack(
         [origin[0] + cols * cell, origin[1] + rows * cell, grid[rows, cols]], axis=1
     ).astype(np.float32)
+
+
+def footprint_centre_xy_m(
+    heightmap: HeightMap, *, min_height_m: float = 0.01, fine: bool = True
+) -> tuple[float, float]:
+    """Table (x, y) of the centroid of the cells at least min_height_m above the table.
+
+    fine=True (default) uses the fine map: a 1 mm grid places the footprint to a fraction
+    of a millimetre. Raises NoObjectError when no cell is that high.
+    """
+    if fine:
+        grid, cell, origin = (
+            heightmap.fine_heightmap_m,
+            heightmap.fine_cell_m,
+            heightmap.fine_origin_xy_m,
+        )
+    else:
+        grid, cell, origin = heightmap.heightmap_m, heightmap.cell_m, heightmap.origin_xy_m
+    with np.errstate(invalid="ignore"):
+        rows, cols = np.nonzero(grid >= min_height_m)
+    if len(rows) == 0:
+        raise NoObjectError(f"no cell of the height map stands {min_height_m} m above the table")
+    return (
+        float(origin[0] + cols.mean() * cell),
+        float(origin[1] + rows.mean() * cell),
+    )

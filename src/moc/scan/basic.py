@@ -31,7 +31,6 @@ from moc.robot.interface import Operator, Robot
 from moc.scan.calibration import (
     Calibration,
     CalibrationConfig,
-    beam_points_m,
     camera_centred_hand_pose,
     hand_T_camera_of,
     load_or_calibrate,
@@ -259,6 +258,7 @@ class _Scanner:
             cache_dir=cfg.calibration_cache_dir,
             config=cfg.calibration,
             progress=self.progress,
+            operator=self.operator,
         )
         # The proposals' reference level: what the bare table looks like from the crop and
         # locate heights (re-measured every scan: cheap, and the table may have changed).
@@ -409,19 +409,8 @@ class _Scanner:
         return hand_T_range
 
     def _points(self, samples: list[RangeSample]) -> NDArray[np.float64]:
-        points = beam_points_m(samples, self.cal.range_offset_m)
-        if self.cal.range_xy_offset_m is not None and len(points):
-            # The IR spot sits off its nominal mounting by a calibrated xy offset.
-            dx, dy = self.cal.range_xy_offset_m
-            shifts = np.array(
-                [
-                    s.table_T_range.rotation @ np.array([dx, dy, 0.0])
-                    for s in samples
-                    if s.range_m is not None
-                ]
-            )
-            points = points + shifts
-        return points
+        # Corrected along the beam and, when calibrated, across it (the sensor's real mount).
+        return self.cal.range_points_m(samples)
 
     def raster(
         self, centre_xy_m: tuple[float, float]

@@ -9,8 +9,11 @@ poses it reports for the hand, the camera and the range sensor) and what its sen
   pixel at the table plane; a line through m/px against camera height gives the focal
   length (slope) and the table height seen by the camera (where m/px reaches zero);
 - IR along-beam offset: the range sensor's table height minus the camera's table height;
-- IR xy offset (optional, needs a box placed by the operator): the IR edges of the box's
-  top against the box's top as the camera sees it.
+- IR xy offset (needs the operator, who puts a box on the calibration patch and afterwards
+  sets it aside): IR lines across the box find its edges where the sensor's published mount
+  says the beam was; the camera (calibrated above) sees the box's top directly. The centre
+  the camera sees minus the centre the IR edges give is where the beam really is relative
+  to its published mount.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError
 from moc.fileio import atomic_write_bytes
 from moc.geometry import Pose, crane_pose
-from moc.robot.interface import Robot
+from moc.perception.registration import pixel_ray_table
+from moc.robot.interface import Operator, Robot
 from moc.types import Image, RangeSample
 
 CALIBRATION_VERSION = 1
@@ -52,12 +56,35 @@ class CalibrationConfig:
     # Slow enough for ~300 readings: the 5 mm noise averages to ~0.3 mm.
     range_sweep_m: float = 0.10
     range_speed: float = 0.07
+    # IR xy offset: the object the operator puts on the patch (a flat top that stands out
+    # from the table, ~1 cm lower than the hand during the IR lines), None to skip.
+    range_xy_target: str | None = "box:60x60x50"
+    # Where the operator sets the target aside afterwards: a table corner far outside every
+    # scan and detection view.
+    range_xy_aside_xy_m: tuple[float, float] = (0.70, 0.75)
+    range_xy_camera_height_m: float = 0.255  # camera above the table for the target's view
+    range_xy_hand_z_m: float = 0.15  # fingertips above the table during the IR lines
+    # IR lines across the target, centred where the camera sees it: long enough to reach
+    # the table on both sides of a 6 cm top despite a 1 cm error of either sensor.
+    range_xy_line_m: float = 0.10
+    # Two lines per axis, symmetric about the centre: a slightly turned box biases them in
+    # opposite directions.
+    range_xy_line_offsets_m: tuple[float, ...] = (-0.01, 0.01)
+    # ~0.8 mm between readings at 30 Hz: an edge falls between two readings, so the spacing
+    # bounds the error of each line's centre (0.1-0.3 mm here, ~20 s of robot time).
+    range_xy_speed: float = 0.1
 
     def __post_init__(self) -> None:
         if len(self.camera_heights_m) < 2:
             raise ConfigError("camera_heights_m needs at least 2 heights to fit a line")
         if not 0.005 <= self.shift_m <= 0.1:
             raise ConfigError(f"shift_m must be in [0.005, 0.1], got {self.shift_m}")
+        if not 0.02 <= self.range_xy_line_m <= 0.3:
+            raise ConfigError(f"range_xy_line_m must be in [0.02, 0.3], got {self.range_xy_line_m}")
+        if not self.range_xy_line_offsets_m:
+            raise ConfigError("range_xy_line_offsets_m needs at least one line offset")
+        if not 0.0 < self.range_xy_speed <= 1.0:
+            raise ConfigError(f"range_xy_speed must be in (0, 1], got {self.range_xy_speed}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,7 +105,9 @@ class Calibration:
     table_z_camera_m: float  # where the camera's m/px line reaches zero
     range_offset_m: float  # IR bias along the beam: a reading minus the true distance
     range_noise_m: float  # standard deviation of the bare-table readings
-    range_xy_offset_m: tuple[float, float] | None  # correction of hand_T_range x, y (hand frame)
+    # Where the IR sensor really is relative to its published mount (hand_T_range), x and y
+    # in the range frame; None when not measured.
+    range_xy_offset_m: tuple[float, float] | None
     fx_px: float  # focal length from the m/px slope
     magnifications: tuple[Magnification, ...]
     robot_time_s: float  # robot time the calibration took
@@ -96,6 +125,10 @@ class Calibration:
     def corrected_range_m(self, reading_m: float) -> float:
         """A raw IR reading corrected by the along-beam offset."""
         return reading_m - self.range_offset_m
+
+    def range_points_m(self, samples: Sequence[RangeSample]) -> NDArray[np.float64]:
+        """Table-frame points (N, 3) of the in-range readings, corrected along and across the beam."""
+        return beam_points_m(samples, self.range_offset_m, xy_offset_m=self.range_xy_offset_m)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain form for YAML."""
@@ -128,7 +161,7 @@ class Calibration:
                 f"(this moc reads version {CALIBRATION_VERSION}); recalibrate"
             )
         try:
-            xy = data["range_xy_offset_m"]
+            xy = _xy_offset_of(data["range_xy_offset_m"])
             return Calibration(
                 robot=str(data["robot"]),
                 created=str(data["created"]),
@@ -136,7 +169,7 @@ class Calibration:
                 table_z_camera_m=float(data["table_z_camera_m"]),
                 range_offset_m=float(data["range_offset_m"]),
                 range_noise_m=float(data["range_noise_m"]),
-                range_xy_offset_m=None if xy is None else (float(xy[0]), float(xy[1])),
+                range_xy_offset_m=xy,
                 fx_px=float(data["fx_px"]),
                 magnifications=tuple(
                     Magnification(
@@ -151,6 +184,25 @@ class Calibration:
             )
         except (KeyError, TypeError, ValueError, IndexError) as error:
             raise ConfigError(f"calibration file is missing or has a bad field: {error}") from error
+
+
+# A measured IR xy offset beyond this is a failed measurement, not a sensor mount.
+_MAX_RANGE_XY_OFFSET_M = 0.03
+
+
+def _xy_offset_of(value: Any) -> tuple[float, float] | None:
+    """The range_xy_offset_m field of a calibration file, checked."""
+    if value is None:
+        return None
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ConfigError(f"range_xy_offset_m must be null or [x, y] in metres, got {value!r}")
+    xy = (float(value[0]), float(value[1]))
+    if not all(math.isfinite(v) and abs(v) <= _MAX_RANGE_XY_OFFSET_M for v in xy):
+        raise ConfigError(
+            f"range_xy_offset_m {list(xy)} is not a plausible sensor offset "
+            f"(each of x, y finite and at most {_MAX_RANGE_XY_OFFSET_M} m); recalibrate"
+        )
+    return xy
 
 
 def save_calibration(calibration: Calibration, path: Path | str) -> Path:
@@ -182,10 +234,21 @@ def calibration_path(cache_dir: Path | str, robot_id: str) -> Path:
 # ---------------------------------------------------------------------------- measurements
 
 
-def beam_points_m(samples: Sequence[RangeSample], offset_m: float = 0.0) -> NDArray[np.float64]:
-    """Table-frame points (N, 3) hit by the in-range readings, corrected by offset_m."""
+def beam_points_m(
+    samples: Sequence[RangeSample],
+    offset_m: float = 0.0,
+    *,
+    xy_offset_m: tuple[float, float] | None = None,
+) -> NDArray[np.float64]:
+    """Table-frame points (N, 3) hit by the in-range readings.
+
+    offset_m is the along-beam bias of a reading; xy_offset_m is where the beam really leaves
+    relative to each sample's table_T_range, x and y in the range frame.
+    """
+    across = np.zeros(3) if xy_offset_m is None else np.array([*xy_offset_m, 0.0])
     points = [
-        s.table_T_range.position_m + (s.range_m - offset_m) * s.table_T_range.rotation[:, 2]
+        s.table_T_range.position_m
+        + s.table_T_range.rotation @ (across + np.array([0.0, 0.0, s.range_m - offset_m]))
         for s in samples
         if s.range_m is not None
     ]
@@ -295,18 +358,187 @@ def measure_table_z(
     return float(np.mean(keep)), float(np.std(keep)), samples
 
 
+# Lines across a box set down square agree to a reading spacing; beyond this the box is
+# turned, tipped or not a box.
+_MAX_LINE_SPREAD_M = 0.004
+
+
+@dataclass(frozen=True, kw_only=True)
+class RangeXYMeasurement:
+    """The IR xy offset measurement: what the camera and the IR lines saw of the target."""
+
+    offset_xy_m: tuple[float, float]  # true beam minus published, range frame
+    camera_centre_xy_m: tuple[float, float]  # target top's centre seen by the camera (table)
+    range_centre_xy_m: tuple[float, float]  # the same from the IR edges (published mount)
+    top_z_m: float  # the target's top from the IR (camera's table frame)
+    spread_m: float  # largest difference between the lines' centres along one axis
+    samples: tuple[RangeSample, ...]
+
+
+def target_centre_px(bare: Image, seen: Image) -> tuple[float, float]:
+    """Pixel (u, v) of the centroid of what appeared between two images from the same pose.
+
+    The largest region that changed (Otsu threshold of the per-pixel colour difference);
+    raises ConfigError when nothing appeared or it is cut by the image border.
+    """
+    diff = np.abs(seen.rgb.astype(np.int16) - bare.rgb.astype(np.int16)).max(axis=2)
+    diff_u8 = np.clip(diff, 0, 255).astype(np.uint8)
+    if int(diff_u8.max()) < 30:
+        raise ConfigError("the calibration target did not show up in the camera; was it placed?")
+    _, mask = cv2.threshold(diff_u8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if count < 2:
+        raise ConfigError("the calibration target did not show up in the camera; was it placed?")
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    x, y, w, h = (int(v) for v in stats[largest, :4])
+    height, width = mask.shape
+    if x == 0 or y == 0 or x + w == width or y + h == height:
+        raise ConfigError(
+            "the calibration target touches the image border; put it on the calibration patch"
+        )
+    u, v = centroids[largest]
+    return float(u), float(v)
+
+
+def line_centre_m(
+    samples: Sequence[RangeSample], *, axis: int, table_z_m: float, offset_m: float
+) -> tuple[float, float, NDArray[np.float64]]:
+    """(centre, width, top z values) of the raised run an IR line crossed along table axis.
+
+    Edges lie halfway between the last reading on one level and the first on the other, at
+    the positions the published mount gives; a reading counts as raised above half the
+    height of the run's top over the table.
+    """
+    points = beam_points_m(samples, offset_m)
+    if len(points) < 10:
+        raise ConfigError(f"an IR line over the calibration target got {len(points)} readings")
+    order = np.argsort(points[:, axis])
+    s_m, z_m = points[order, axis], points[order, 2]
+    top = float(np.percentile(z_m, 90))
+    if top - table_z_m < 0.01:
+        raise ConfigError(
+            "an IR line over the calibration target saw only the table; "
+            "is the target on the calibration patch?"
+        )
+    raised = z_m > table_z_m + 0.5 * (top - table_z_m)
+    # The longest run of raised readings: a stray noisy reading cannot stretch it.
+    changes = np.flatnonzero(np.diff(np.concatenate([[0], raised.astype(np.int8), [0]])))
+    starts, ends = changes[0::2], changes[1::2]  # runs [start, end)
+    longest = int(np.argmax(ends - starts))
+    first, last = int(starts[longest]), int(ends[longest]) - 1
+    if first == 0 or last == len(s_m) - 1:
+        raise ConfigError(
+            "an IR line did not reach the table on both sides of the calibration target; "
+            "make range_xy_line_m longer"
+        )
+    rise = 0.5 * (s_m[first - 1] + s_m[first])
+    fall = 0.5 * (s_m[last] + s_m[last + 1])
+    return 0.5 * (rise + fall), fall - rise, z_m[first : last + 1]
+
+
+def measure_range_xy_offset(
+    robot: Robot,
+    operator: Operator,
+    *,
+    config: CalibrationConfig,
+    table_z_camera_m: float,
+    range_offset_m: float,
+    fx_px: float,
+    hand_T_camera: Pose,
+) -> RangeXYMeasurement:
+    """IR xy offset from a target the operator places on the patch (and then sets aside)."""
+    if config.range_xy_target is None:
+        raise ConfigError("range_xy_target is None: no target to measure the IR xy offset on")
+    cx, cy = config.centre_xy_m
+    camera_z = table_z_camera_m + config.range_xy_camera_height_m
+    robot.move_hand(camera_centred_hand_pose(robot, cx, cy, camera_z, 0.0, hand_T_camera))
+    bare = robot.camera()
+    operator.place_object(config.range_xy_target, x_m=cx, y_m=cy, yaw_rad=0.0)
+    try:
+        seen = robot.camera()
+        u, v = target_centre_px(bare, seen)
+        # The calibrated focal length, not the nominal one, scales pixels to metres.
+        k = replace(seen.intrinsics, fx_px=fx_px, fy_px=fx_px)
+        rough = pixel_ray_table(seen.table_T_camera, k, u, v, table_z_camera_m)
+
+        here = robot.hand_pose()
+        hand_T_range = here.inverse() @ robot.sweep_range(here)[0].table_T_range
+        beam = crane_pose(0.0, 0.0, 0.0, 0.0).rotation @ hand_T_range.position_m
+        hand_z = table_z_camera_m + config.range_xy_hand_z_m
+
+        def hand_at(x_m: float, y_m: float) -> Pose:
+            """The crane hand pose (yaw 0) that puts the published beam through (x, y)."""
+            return crane_pose(x_m - beam[0], y_m - beam[1], hand_z, 0.0)
+
+        half = config.range_xy_line_m / 2.0
+        centres: list[list[float]] = [[], []]
+        tops: list[NDArray[np.float64]] = []
+        samples: list[RangeSample] = []
+        for axis in (0, 1):
+            for i, offset in enumerate(config.range_xy_line_offsets_m):
+                # Alternate directions: a reading lagging its pose shifts both edges along
+                # the motion, and opposite lines cancel it.
+                sign = 1.0 if i % 2 == 0 else -1.0
+                start, end = rough[:2].copy(), rough[:2].copy()
+                start[axis] -= sign * half
+                end[axis] += sign * half
+                start[1 - axis] += offset
+                end[1 - axis] += offset
+                robot.move_hand(hand_at(*start))
+                line = robot.sweep_range(hand_at(*end), speed=config.range_xy_speed)
+                centre, _, top = line_centre_m(
+                    line, axis=axis, table_z_m=table_z_camera_m, offset_m=range_offset_m
+                )
+                centres[axis].append(centre)
+                tops.append(top)
+                samples += line
+        top_z = float(np.median(np.concatenate(tops)))
+        seen_xy = pixel_ray_table(seen.table_T_camera, k, u, v, top_z)[:2]
+    finally:
+        ax, ay = config.range_xy_aside_xy_m
+        operator.place_object(config.range_xy_target, x_m=ax, y_m=ay, yaw_rad=0.0)
+    range_xy = np.array([float(np.mean(centres[0])), float(np.mean(centres[1]))])
+    # The IR finds an edge when its real beam reaches it, i.e. with the published position
+    # short of the edge by the error: error = seen by the camera - found by the IR.
+    error_table = np.array([*(seen_xy - range_xy), 0.0])
+    rotation = samples[0].table_T_range.rotation
+    error_range = rotation.T @ error_table
+    spread = max(float(np.ptp(c)) for c in centres)
+    if spread > _MAX_LINE_SPREAD_M:
+        raise ConfigError(
+            f"IR lines across the calibration target disagree by {spread * 1000:.1f} mm "
+            f"(at most {_MAX_LINE_SPREAD_M * 1000:.0f} mm): put it down square to the table axes"
+        )
+    return RangeXYMeasurement(
+        offset_xy_m=(float(error_range[0]), float(error_range[1])),
+        camera_centre_xy_m=(float(seen_xy[0]), float(seen_xy[1])),
+        range_centre_xy_m=(float(range_xy[0]), float(range_xy[1])),
+        top_z_m=top_z,
+        spread_m=spread,
+        samples=tuple(samples),
+    )
+
+
 def calibrate(
     robot: Robot,
     *,
     robot_id: str,
     config: CalibrationConfig | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    operator: Operator | None = None,
 ) -> Calibration:
-    """Run the self-calibration over bare table; robot time is charged to the current phase."""
+    """Run the self-calibration; robot and human time are charged to the current phase.
+
+    Without an operator (or with config.range_xy_target None) the IR xy offset is not
+    measured (range_xy_offset_m None): everything else needs only bare table.
+    """
     cfg = config or CalibrationConfig()
     t0 = robot.clock.now_s
+    human_t0 = operator.clock.now_s if operator is not None else 0.0
     hand_T_camera = hand_T_camera_of(robot)
-    steps = len(cfg.camera_heights_m) + 1
+    with_xy = operator is not None and cfg.range_xy_target is not None
+    steps = len(cfg.camera_heights_m) + 1 + int(with_xy)
     table_z, noise, _ = measure_table_z(robot, cfg)
     if progress:
         progress("calibration", 1, steps)
@@ -328,17 +560,55 @@ def calibrate(
         if progress:
             progress("calibration", i + 2, steps)
     fx_px, table_z_camera = fit_magnification(mags)
+    # A reading too long by b puts the IR table b too low: b = camera z - IR z.
+    range_offset = table_z_camera - table_z
+    xy: tuple[float, float] | None = None
+    if with_xy:
+        assert operator is not None
+        xy = measure_range_xy_offset(
+            robot,
+            operator,
+            config=cfg,
+            table_z_camera_m=table_z_camera,
+            range_offset_m=range_offset,
+            fx_px=fx_px,
+            hand_T_camera=hand_T_camera,
+        ).offset_xy_m
+        if progress:
+            progress("calibration", steps, steps)
     return Calibration(
         robot=robot_id,
         table_z_m=table_z,
         table_z_camera_m=table_z_camera,
-        # A reading too long by b puts the IR table b too low: b = camera z - IR z.
-        range_offset_m=table_z_camera - table_z,
+        range_offset_m=range_offset,
         range_noise_m=noise,
-        range_xy_offset_m=None,
+        range_xy_offset_m=None if xy is None else _xy_offset_of(xy),
         fx_px=fx_px,
         magnifications=tuple(mags),
         robot_time_s=robot.clock.now_s - t0,
+        human_time_s=(operator.clock.now_s - human_t0) if operator is not None else 0.0,
+    )
+
+
+def add_range_xy_offset(
+    robot: Robot, operator: Operator, calibration: Calibration, config: CalibrationConfig
+) -> Calibration:
+    """calibration with the IR xy offset measured now (its robot and human time added)."""
+    t0, human_t0 = robot.clock.now_s, operator.clock.now_s
+    measured = measure_range_xy_offset(
+        robot,
+        operator,
+        config=config,
+        table_z_camera_m=calibration.table_z_camera_m,
+        range_offset_m=calibration.range_offset_m,
+        fx_px=calibration.fx_px,
+        hand_T_camera=hand_T_camera_of(robot),
+    )
+    return replace(
+        calibration,
+        range_xy_offset_m=_xy_offset_of(measured.offset_xy_m),
+        robot_time_s=calibration.robot_time_s + robot.clock.now_s - t0,
+        human_time_s=calibration.human_time_s + operator.clock.now_s - human_t0,
     )
 
 
@@ -349,16 +619,30 @@ def load_or_calibrate(
     cache_dir: Path | str | None,
     config: CalibrationConfig | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    operator: Operator | None = None,
 ) -> tuple[Calibration, bool]:
     """The cached calibration of robot_id if there is one, else a fresh one (then cached).
 
-    Returns (calibration, measured_now).
+    With an operator, a cached calibration without the IR xy offset gets it measured (and
+    cached) now. Returns (calibration, measured_now).
     """
+    cfg = config or CalibrationConfig()
     if cache_dir is not None:
         path = calibration_path(cache_dir, robot_id)
         if path.is_file():
-            return load_calibration(path), False
-    calibration = calibrate(robot, robot_id=robot_id, config=config, progress=progress)
+            cached = load_calibration(path)
+            if (
+                cached.range_xy_offset_m is not None
+                or operator is None
+                or cfg.range_xy_target is None
+            ):
+                return cached, False
+            completed = add_range_xy_offset(robot, operator, cached, cfg)
+            save_calibration(completed, path)
+            return completed, True
+    calibration = calibrate(
+        robot, robot_id=robot_id, config=cfg, progress=progress, operator=operator
+    )
     if cache_dir is not None:
         save_calibration(calibration, calibration_path(cache_dir, robot_id))
     return calibration, True

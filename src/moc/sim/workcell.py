@@ -55,6 +55,9 @@ class SimConfig:
     range_noise_sigma_m: float = baxter.RANGE_NOISE_SIGMA_M
     range_min_m: float = baxter.RANGE_MIN_M
     range_max_m: float = baxter.RANGE_MAX_M
+    # The IR sensor's true mounting minus the published one (baxter.hand_T_range, which the
+    # robot reports), in the range frame: a badly mounted sensor for the self-calibration.
+    range_mount_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # Finger gap when fully closed (Baxter's finger slots). 5 mm: utensil handles (~8 mm and
     # wider, grasped across their width) are still squeezed, and with the 44 mm stroke the
     # gripper opens to 49 mm, so ~4 cm boxes fit with 4-5 mm to spare on each side.
@@ -73,6 +76,13 @@ class SimConfig:
             raise ConfigError(f"timestep_s must be in [0.0001, 0.01], got {self.timestep_s}")
         if self.range_noise_sigma_m < 0:
             raise ConfigError("range_noise_sigma_m must be >= 0")
+        if len(self.range_mount_error_m) != 3 or not all(
+            abs(v) <= 0.02 for v in self.range_mount_error_m
+        ):
+            raise ConfigError(
+                "range_mount_error_m must be 3 values (x, y, z) of at most 0.02 m each, "
+                f"got {self.range_mount_error_m}"
+            )
         if not 0.0 <= self.finger_closed_width_m <= 0.06:
             raise ConfigError(
                 f"finger_closed_width_m must be in [0, 0.06], got {self.finger_closed_width_m}"
@@ -611,12 +621,18 @@ class Workcell:
             self.wrist_camera_pose(), show_robot=self.config.show_robot_in_wrist_camera
         )
 
+    @property
+    def true_hand_T_range(self) -> Pose:
+        """Where the IR sensor really sits on the hand: the published mount plus the error."""
+        error = np.asarray(self.config.range_mount_error_m, dtype=np.float64)
+        return baxter.hand_T_range @ Pose(position_m=error)
+
     def range_true_m(self) -> float | None:
         """Noise-free IR reading: distance from the range origin along the beam, None if no hit.
 
         The beam only sees the table and objects' visual geoms, never the robot's own fingers.
         """
-        table_T_range = self.hand_pose() @ baxter.hand_T_range
+        table_T_range = self.hand_pose() @ self.true_hand_T_range
         groups = np.zeros(6, dtype=np.uint8)
         groups[baxter.TABLE_GROUP] = 1
         groups[VISUAL_GROUP] = 1

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, UnreachableError
 from moc.geometry import crane_pose
 from moc.model import BoundingBox, ObjectModel
 from moc.perception.detector import Detector, Match
@@ -25,6 +25,9 @@ DETECT_CAMERA_HEIGHT_M = 0.40
 _CAMERA_ABOVE_HAND_M = 0.105
 # Two detections closer than this on the table are the same object seen twice.
 _SAME_OBJECT_M = 0.04
+# Table bounds of a whole sighting's box are widened by this before a cut box's point is
+# taken to be that object: box edges fall a few pixels off the object's outline.
+_FOOTPRINT_MARGIN_M = 0.01
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,8 +38,10 @@ class Detection:
     label: str
     score: float
     xy_m: tuple[float, float]  # where the box centre's ray meets the table plane
+    # Table bounds (x_min, y_min, x_max, y_max) of the box's corners' rays on the table plane.
+    footprint_xy_m: tuple[float, float, float, float]
     matches: tuple[Match, ...]
-    view: int  # index of the overhead view it came from
+    view: int  # index of the overhead view it came from (second looks follow the planned)
 
 
 def add_model_to_detector(detector: Detector, model: ObjectModel, *, label: str) -> int:
@@ -76,35 +81,111 @@ def overhead_view_points(
     return [(x, y) for x in points[0] for y in points[1]]
 
 
-def detect_in_image(
-    image: Image, detector: Detector, *, view: int = 0, reference_level: float | None = None
-) -> list[Detection]:
-    """Detections for every proposal in one overhead image (boxes cut by the border skipped)."""
+def _box_centre_px(box: BoundingBox) -> tuple[float, float]:
+    # Pixel indices have their centres on whole numbers (cx = (W - 1) / 2).
+    return box.x_px + (box.width_px - 1) / 2.0, box.y_px + (box.height_px - 1) / 2.0
+
+
+def recentre_point_m(
+    image: Image, box: BoundingBox, *, table_z_m: float = 0.0
+) -> tuple[float, float]:
+    """Table (x, y) to look again from for a box cut by the image border.
+
+    Where the ray through the box centre meets the table plane: the visible part of the
+    object, so an overhead view centred there holds the whole object unless it is wider
+    than about half the view.
+    """
+    u, v = _box_centre_px(box)
+    point = pixel_ray_table(image.table_T_camera, image.intrinsics, u, v, table_z_m)
+    return float(point[0]), float(point[1])
+
+
+def footprint_bounds_m(
+    image: Image, box: BoundingBox, *, table_z_m: float = 0.0
+) -> tuple[float, float, float, float]:
+    """Table bounds (x_min, y_min, x_max, y_max) of a box's corners projected to the table."""
+    x0, y0 = box.x_px - 0.5, box.y_px - 0.5
+    x1, y1 = x0 + box.width_px, y0 + box.height_px
+    corners = np.array(
+        [
+            pixel_ray_table(image.table_T_camera, image.intrinsics, u, v, table_z_m)[:2]
+            for u, v in ((x0, y0), (x1, y0), (x0, y1), (x1, y1))
+        ]
+    )
+    low, high = corners.min(axis=0), corners.max(axis=0)
+    return float(low[0]), float(low[1]), float(high[0]), float(high[1])
+
+
+def second_look_points(
+    points_xy_m: Sequence[tuple[float, float]], whole: Sequence[Detection]
+) -> list[tuple[float, float]]:
+    """The re-centring points (recentre_point_m) that still need a look, in order.
+
+    A point needs one unless a whole sighting covers it (it lies within that box's table
+    footprint or _SAME_OBJECT_M of its centre) or an earlier point within _SAME_OBJECT_M
+    already gets a look: each cut object is looked at once.
+    """
+    chosen: list[tuple[float, float]] = []
+    for point in points_xy_m:
+        covered = any(
+            math.dist(point, det.xy_m) < _SAME_OBJECT_M
+            or (
+                det.footprint_xy_m[0] - _FOOTPRINT_MARGIN_M
+                <= point[0]
+                <= det.footprint_xy_m[2] + _FOOTPRINT_MARGIN_M
+                and det.footprint_xy_m[1] - _FOOTPRINT_MARGIN_M
+                <= point[1]
+                <= det.footprint_xy_m[3] + _FOOTPRINT_MARGIN_M
+            )
+            for det in whole
+        )
+        if not covered and all(math.dist(point, c) >= _SAME_OBJECT_M for c in chosen):
+            chosen.append(point)
+    return chosen
+
+
+def _detect_and_cut(
+    image: Image, detector: Detector, *, view: int, reference_level: float | None
+) -> tuple[list[Detection], list[BoundingBox]]:
+    """(detections of the whole boxes, the boxes cut by the border) of one overhead image."""
     rgb = image.rgb
     found = []
+    cut = []
     for box in propose_objects(rgb, reference_level=reference_level):
         if border_sides(box, rgb.shape[:2]):
-            continue  # cut off: another view sees it whole
+            cut.append(box)
+            continue
         crop = rgb[box.y_px : box.y_px + box.height_px, box.x_px : box.x_px + box.width_px]
         matches = detector.predict(np.ascontiguousarray(crop), top=3)
-        centre = pixel_ray_table(
-            image.table_T_camera,
-            image.intrinsics,
-            box.x_px + box.width_px / 2.0,
-            box.y_px + box.height_px / 2.0,
-            0.0,
-        )
         found.append(
             Detection(
                 box=box,
                 label=matches[0].label,
                 score=matches[0].score,
-                xy_m=(float(centre[0]), float(centre[1])),
+                xy_m=recentre_point_m(image, box),
+                footprint_xy_m=footprint_bounds_m(image, box),
                 matches=tuple(matches),
                 view=view,
             )
         )
-    return found
+    return found, cut
+
+
+def detect_in_image(
+    image: Image, detector: Detector, *, view: int = 0, reference_level: float | None = None
+) -> list[Detection]:
+    """Detections for every proposal in one overhead image (boxes cut by the border skipped)."""
+    return _detect_and_cut(image, detector, view=view, reference_level=reference_level)[0]
+
+
+def _merge(merged: list[Detection], found: Sequence[Detection]) -> None:
+    """Add detections to merged; of two sightings of one object the higher score stays."""
+    for det in found:
+        twin = next((m for m in merged if math.dist(m.xy_m, det.xy_m) < _SAME_OBJECT_M), None)
+        if twin is None:
+            merged.append(det)
+        elif det.score > twin.score:
+            merged[merged.index(twin)] = det
 
 
 def detect_objects(
@@ -114,19 +195,43 @@ def detect_objects(
     *,
     camera_height_m: float = DETECT_CAMERA_HEIGHT_M,
     reference_level: float | None = None,
+    second_look: bool = True,
 ) -> list[Detection]:
-    """Look down from each view point, detect, and merge sightings of the same object."""
+    """Look down from each view point, detect, and merge sightings of the same object.
+
+    With second_look, an object cut by the border of every view it appeared in is looked
+    at once more from over its visible part (recentre_point_m, second_look_points); what a
+    second look cuts is not followed further.
+    """
     merged: list[Detection] = []
-    for index, (x_m, y_m) in enumerate(view_points_xy_m):
+    whole: list[Detection] = []
+    camera_off_hand_xy = np.zeros(2)  # where the camera sits beside the hand (yaw 0)
+
+    def look(x_m: float, y_m: float, view: int) -> list[tuple[float, float]]:
+        """Detect with the hand over (x, y); the re-centring points of the boxes it cut."""
+        nonlocal camera_off_hand_xy
         robot.move_hand(crane_pose(x_m, y_m, camera_height_m - _CAMERA_ABOVE_HAND_M, 0.0))
         image = robot.camera()
-        for det in detect_in_image(image, detector, view=index, reference_level=reference_level):
-            twin = next(
-                (m for m in merged if math.dist(m.xy_m, det.xy_m) < _SAME_OBJECT_M),
-                None,
-            )
-            if twin is None:
-                merged.append(det)
-            elif det.score > twin.score:
-                merged[merged.index(twin)] = det
+        camera_off_hand_xy = image.table_T_camera.position_m[:2] - robot.hand_pose().position_m[:2]
+        found, cut = _detect_and_cut(image, detector, view=view, reference_level=reference_level)
+        whole.extend(found)
+        _merge(merged, found)
+        return [recentre_point_m(image, box) for box in cut]
+
+    cut_points: list[tuple[float, float]] = []
+    for index, (x_m, y_m) in enumerate(view_points_xy_m):
+        cut_points += look(x_m, y_m, index)
+    if second_look:
+        view = len(view_points_xy_m)
+        for point in second_look_points(cut_points, whole):
+            # Skipped when an earlier second look already saw this object whole.
+            if second_look_points([point], whole):
+                # The camera, not the hand, over the point; what this view cuts is not
+                # followed.
+                hand_xy = np.asarray(point) - camera_off_hand_xy
+                try:
+                    look(float(hand_xy[0]), float(hand_xy[1]), view)
+                except UnreachableError:
+                    continue  # beyond the arm's reach: the planned views are all there is
+                view += 1
     return sorted(merged, key=lambda d: -d.score)

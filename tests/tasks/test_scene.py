@@ -1,0 +1,120 @@
+"""Finding objects on the table: the second look at objects every planned view cut."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from moc.geometry import crane_pose
+from moc.model import BoundingBox
+from moc.perception.detector import Detector, Match
+from moc.perception.registration import pixel_ray_table
+from moc.sim import views
+from moc.sim.robot import SimRobot
+from moc.sim.workcell import SimConfig
+from moc.tasks.scene import (
+    DETECT_CAMERA_HEIGHT_M,
+    Detection,
+    detect_objects,
+    recentre_point_m,
+    second_look_points,
+)
+
+CUT = "ycb:025_mug"  # put where the planned view cuts it
+WHOLE = "proc:12"  # in the middle of the planned view
+VIEW_XY_M = (0.03, -0.03)  # the one planned view (hand position)
+
+
+def _detection(xy_m: tuple[float, float], bounds: tuple[float, float, float, float]) -> Detection:
+    return Detection(
+        box=BoundingBox(x_px=10, y_px=10, width_px=50, height_px=50),
+        label="a",
+        score=1.0,
+        xy_m=xy_m,
+        footprint_xy_m=bounds,
+        matches=(Match(label="a", score=1.0, votes=5, similarity=1.0),),
+        view=0,
+    )
+
+
+def test_second_look_points_skip_covered_and_repeated_points() -> None:
+    whole = [_detection((0.0, 0.0), (-0.05, -0.03, 0.05, 0.03))]
+    points = [
+        (0.04, 0.035),  # inside the whole sighting's footprint (with its 1 cm margin)
+        (0.20, 0.10),  # nowhere near anything: look
+        (0.22, 0.11),  # 2 cm from the previous point: the same object, one look
+        (0.20, -0.15),  # another object: look
+        (0.0, -0.075),  # beside the footprint (4.5 cm past its edge, 7.5 cm from its centre)
+    ]
+    assert second_look_points(points, whole) == [(0.20, 0.10), (0.20, -0.15), (0.0, -0.075)]
+    assert second_look_points(points[:1], []) == points[:1]
+    assert second_look_points([(0.0, 0.035)], whole) == []  # 3.5 cm from the centre
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SimRobot, Detector]]:
+    """A robot whose detector knows both objects, the mug cut by the planned view's border."""
+    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("scene_cache"))))
+    cell = robot.workcell
+    rng = np.random.default_rng(0)
+    detector = Detector()
+    for name in (CUT, WHOLE):
+        instance = cell.add_object(name, x_m=0.03, y_m=-0.03, yaw_rad=float(rng.uniform(-3, 3)))
+        poses = views.scan_camera_poses((0.03, -0.03), rng, n_positions=1)
+        crops = [views.render_view(cell, instance, p, crop="truth").crop for p in poses]
+        detector.add_object(name, crops)
+        cell.remove_object(instance)
+    # Where the planned view's bottom border and its middle are on the table.
+    robot.move_hand(crane_pose(*VIEW_XY_M, DETECT_CAMERA_HEIGHT_M - 0.105, 0.0))
+    image = robot.camera()
+    height, width = image.rgb.shape[:2]
+    edge = pixel_ray_table(image.table_T_camera, image.intrinsics, width / 2 - 100, height, 0.0)
+    middle = pixel_ray_table(image.table_T_camera, image.intrinsics, width / 2, height / 2, 0.0)
+    robot.operator.place_object(CUT, x_m=float(edge[0]), y_m=float(edge[1]), yaw_rad=0.5)
+    robot.operator.place_object(WHOLE, x_m=float(middle[0]), y_m=float(middle[1]), yaw_rad=0.5)
+    yield robot, detector
+    robot.workcell.close()
+
+
+def test_an_object_cut_by_the_border_gets_a_second_look(
+    scene: tuple[SimRobot, Detector],
+) -> None:
+    robot, detector = scene
+    truth = {
+        name: robot.workcell.object_pose(robot.operator.instance(name)).position_m[:2]
+        for name in (CUT, WHOLE)
+    }
+    t0 = robot.clock.now_s
+    once = detect_objects(robot, detector, [VIEW_XY_M], second_look=False)
+    once_s = robot.clock.now_s - t0
+    assert [d.label for d in once] == [WHOLE]  # the cut mug is skipped
+
+    t1 = robot.clock.now_s
+    found = detect_objects(robot, detector, [VIEW_XY_M])
+    twice_s = robot.clock.now_s - t1
+    by_label = {d.label: d for d in found}
+    assert set(by_label) == {CUT, WHOLE} and len(found) == 2  # merged: one each
+    assert by_label[WHOLE].view == 0
+    assert by_label[CUT].view == 1  # the second look, after the one planned view
+    assert math.dist(by_label[CUT].xy_m, truth[CUT]) < 0.02
+    assert math.dist(by_label[WHOLE].xy_m, truth[WHOLE]) < 0.02
+    # The second look's move and capture are charged to the robot.
+    assert twice_s > once_s + 0.5
+
+
+def test_recentre_point_is_the_box_centre_on_the_table(scene: tuple[SimRobot, Detector]) -> None:
+    robot, _ = scene
+    robot.move_hand(crane_pose(*VIEW_XY_M, DETECT_CAMERA_HEIGHT_M - 0.105, 0.0))
+    image = robot.camera()
+    height, width = image.rgb.shape[:2]
+    box = BoundingBox(x_px=width - 41, y_px=height // 2 - 20, width_px=41, height_px=41)
+    x_m, y_m = recentre_point_m(image, box)
+    # Pixel centres sit on whole numbers: the box's centre pixel is (width - 21, height / 2).
+    expected = pixel_ray_table(image.table_T_camera, image.intrinsics, width - 21, height // 2, 0.0)
+    assert (x_m, y_m) == pytest.approx((float(expected[0]), float(expected[1])), abs=1e-9)
+    # It lies between the view's centre and the cut border, on the table.
+    centre = pixel_ray_table(image.table_T_camera, image.intrinsics, width / 2, height / 2, 0.0)
+    assert 0.2 < math.dist((x_m, y_m), centre[:2]) < 0.4
