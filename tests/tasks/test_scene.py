@@ -19,7 +19,9 @@ from moc.tasks.scene import (
     DETECT_CAMERA_HEIGHT_M,
     Detection,
     detect_objects,
+    footprint_iou,
     recentre_point_m,
+    same_object,
     second_look_points,
 )
 
@@ -77,6 +79,27 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SimRobot, 
     robot.operator.place_object(WHOLE, x_m=float(middle[0]), y_m=float(middle[1]), yaw_rad=0.5)
     yield robot, detector
     robot.workcell.close()
+
+
+def test_sightings_merge_by_centre_or_footprint_overlap_but_neighbours_stay_apart() -> None:
+    mug_a = _detection((0.00, 0.00), (-0.06, -0.045, 0.06, 0.045))
+    # The same mug from another view: the box centre moved 4.5 cm, the footprint mostly overlaps.
+    mug_b = _detection((0.045, 0.00), (-0.025, -0.045, 0.095, 0.045))
+    assert footprint_iou(mug_a, mug_b) == pytest.approx(0.085 / 0.155)
+    assert same_object(mug_a, mug_b)
+    # A knife lying 2 cm beside the mug: centres 8 cm apart, footprints disjoint.
+    knife = _detection((0.0, 0.08), (-0.09, 0.065, 0.09, 0.085))
+    assert footprint_iou(mug_a, knife) == 0.0
+    assert not same_object(mug_a, knife)
+    # A plate under a bowl-sized neighbour: overlapping, but far from half the union.
+    plate = _detection((0.0, 0.0), (-0.13, -0.13, 0.13, 0.13))
+    bowl = _detection((0.16, 0.0), (0.08, -0.08, 0.24, 0.08))
+    assert 0.0 < footprint_iou(plate, bowl) < 0.5
+    assert not same_object(plate, bowl)
+    # Close centres are one object whatever the boxes say.
+    assert same_object(
+        _detection((0.0, 0.0), (0, 0, 0.01, 0.01)), _detection((0.03, 0.0), (1, 1, 2, 2))
+    )
 
 
 def test_an_object_cut_by_the_border_gets_a_second_look(

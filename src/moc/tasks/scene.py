@@ -25,6 +25,10 @@ DETECT_CAMERA_HEIGHT_M = 0.40
 _CAMERA_ABOVE_HAND_M = 0.105
 # Two detections closer than this on the table are the same object seen twice.
 _SAME_OBJECT_M = 0.04
+# ... and so are two whose table footprints overlap this much (intersection over union):
+# box centres of one object seen from two views drift with perspective by more than
+# _SAME_OBJECT_M, while distinct objects resting side by side barely overlap.
+_SAME_OBJECT_IOU = 0.5
 # Table bounds of a whole sighting's box are widened by this before a cut box's point is
 # taken to be that object: box edges fall a few pixels off the object's outline.
 _FOOTPRINT_MARGIN_M = 0.01
@@ -178,10 +182,23 @@ def detect_in_image(
     return _detect_and_cut(image, detector, view=view, reference_level=reference_level)[0]
 
 
+def footprint_iou(a: Detection, b: Detection) -> float:
+    """Intersection over union of two detections' table footprints (0 when disjoint)."""
+    (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = a.footprint_xy_m, b.footprint_xy_m
+    inter = max(0.0, min(ax1, bx1) - max(ax0, bx0)) * max(0.0, min(ay1, by1) - max(ay0, by0))
+    union = (ax1 - ax0) * (ay1 - ay0) + (bx1 - bx0) * (by1 - by0) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def same_object(a: Detection, b: Detection) -> bool:
+    """Whether two sightings are one object: centres close, or footprints overlapping."""
+    return math.dist(a.xy_m, b.xy_m) < _SAME_OBJECT_M or footprint_iou(a, b) >= _SAME_OBJECT_IOU
+
+
 def _merge(merged: list[Detection], found: Sequence[Detection]) -> None:
     """Add detections to merged; of two sightings of one object the higher score stays."""
     for det in found:
-        twin = next((m for m in merged if math.dist(m.xy_m, det.xy_m) < _SAME_OBJECT_M), None)
+        twin = next((m for m in merged if same_object(m, det)), None)
         if twin is None:
             merged.append(det)
         elif det.score > twin.score:
