@@ -12,10 +12,21 @@ the simulator's ground truth of the registered frame's motion (never used by the
 Baselines in the same run, on the same images:
 - single-shot: the estimate after the first view, without servoing;
 - reference search: the reference's 37 rotations × 3 scales (step 1.02), integer peaks,
-  run on the final servo view; plus ablations on that view (no sub-pixel refinement,
-  72 coarse rotations, square support).
+  run on the final servo view; plus ablations on that view (no near-tie re-ranking by
+  wedges, no sub-pixel refinement, 72 coarse rotations, square support).
+
+Symmetry: the robot decides each object's rotational symmetry from its own templates at
+capture time (moc.perception.registration.detect_rotational_symmetry; the crops are centred
+on the rotation centre). Yaw is scored modulo the symmetry the MODEL records: n-fold →
+modulo 360/n, continuous → yaw not scored (counted apart). The raw, symmetry-blind yaw
+errors are kept next to them. A declared symmetry is judged against the simulator: the
+object is really turned by each allowed angle about the registered origin and rendered from
+the template's camera and four oblique cameras; if any render differs from the unturned one
+(masked NCC below GT_SYMMETRY_MIN_NCC), the declaration is wrong and that object's yaw is
+scored symmetry-blind (its flips count as errors).
 
 Usage: MUJOCO_GL=egl PYTHONPATH=src python benchmarks/localization.py [--quick] [--seed N]
+       [--objects NAME_SUBSTRING ...] [--placements N]
 """
 
 from __future__ import annotations
@@ -29,10 +40,12 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from moc.errors import LocalizationError, MocError
-from moc.geometry import Pose, crane_pose
+from moc.geometry import Pose, crane_pose, rot_z
+from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     RegistrationConfig,
@@ -53,6 +66,7 @@ MARGIN_M = 0.03  # placements stay this far inside WORKSPACE
 
 ABLATIONS: dict[str, RegistrationConfig] = {
     "ours": RegistrationConfig(),
+    "no_tie_break": RegistrationConfig(tie_margin=0.0),
     "no_subpixel": RegistrationConfig(subpixel=False),
     "coarse_72": RegistrationConfig(coarse_rotations=72),
     "square_support": RegistrationConfig(support="square"),
@@ -75,6 +89,120 @@ def errors(est: Pose, truth: Pose) -> tuple[float, float]:
     return 1000 * math.hypot(ex - tx, ey - ty), math.degrees(
         abs(math.remainder(eth - tth, 2 * math.pi))
     )
+
+
+def yaw_modulo_deg(yaw_err_deg: float, order: int) -> float | None:
+    """A yaw error modulo an n-fold symmetry; None (not scored) for continuous symmetry."""
+    if order == CONTINUOUS_SYMMETRY:
+        return None
+    period = 360.0 / order
+    return abs(math.remainder(yaw_err_deg, period))
+
+
+def symmetry_name(order: int) -> str:
+    """'none', 'n-fold' or 'continuous'."""
+    return {1: "none", CONTINUOUS_SYMMETRY: "continuous"}.get(order, f"{order}-fold")
+
+
+# Real renders of the turned object: the top view (what the templates see, texture included)
+# must match this well, and the shape seen by oblique cameras (silhouettes) this well.
+GT_SYMMETRY_MIN_NCC = 0.9
+GT_SYMMETRY_MIN_IOU = 0.9
+GT_CONTINUOUS_TURNS_DEG = (45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray) -> Pose:
+    """OpenCV-convention camera pose at eye looking at target (image x roughly horizontal)."""
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, np.array([0.0, 0.0, 1.0]))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return Pose.from_rotation(np.column_stack([x, y, z]), eye)
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    return np.asarray(
+        cv2.GaussianBlur(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32), (0, 0), 1.0)
+    )
+
+
+def _silhouette(image: np.ndarray, empty: np.ndarray) -> np.ndarray:
+    """Where a render differs from the empty table: the object (and its shadow)."""
+    diff = np.abs(image.astype(np.float32) - empty.astype(np.float32)).max(axis=2) > 12
+    mask = cv2.morphologyEx(diff.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8))
+    # Faces the colour of the table leave holes: fill every outer contour.
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros_like(mask)
+    cv2.drawContours(filled, contours, -1, 1, thickness=-1)
+    return np.asarray(filled > 0)
+
+
+def _masked_ncc(a: np.ndarray, b: np.ndarray, empty: np.ndarray) -> float:
+    """NCC of two renders over the pixels where either shows the object (not the table)."""
+    mask = _silhouette(a, empty) | _silhouette(b, empty)
+    mask = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    if mask.sum() < 50:
+        return 1.0
+    ga, gb = _gray(a)[mask], _gray(b)[mask]
+    va, vb = ga - ga.mean(), gb - gb.mean()
+    denom = float(np.linalg.norm(va) * np.linalg.norm(vb))
+    return float(va @ vb) / denom if denom > 0 else 1.0
+
+
+def _silhouette_iou(a: np.ndarray, b: np.ndarray, empty: np.ndarray) -> float:
+    """Intersection over union of the object's silhouettes in two renders (shape only)."""
+    sa, sb = _silhouette(a, empty), _silhouette(b, empty)
+    union = int((sa | sb).sum())
+    return float((sa & sb).sum()) / union if union else 1.0
+
+
+def judge_symmetry(robot: SimRobot, inst: str, crop: RegistrationCrop) -> dict[str, object]:
+    """Ground truth (simulator) check of the model's declared symmetry, see the docstring."""
+    order = crop.rotational_symmetry
+    if order == 1:
+        return {
+            "declared": "none",
+            "true": None,
+            "top_view_min_ncc": None,
+            "oblique_silhouette_min_iou": None,
+        }
+    wc = robot.workcell
+    pose0 = wc.object_pose(inst)
+    axis = registered_frame(crop).position_m
+    top_z = float(wc.object_spec(inst).extents_m[2])
+    target = np.array([axis[0], axis[1], 0.5 * top_z])
+    cameras = [crop.table_T_camera] + [
+        _look_at(
+            target + 0.3 * np.array([math.cos(az) * 0.707, math.sin(az) * 0.707, 0.707]), target
+        )
+        for az in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi)
+    ]
+    turns = (
+        GT_CONTINUOUS_TURNS_DEG
+        if order == CONTINUOUS_SYMMETRY
+        else tuple(360.0 * k / order for k in range(1, order))
+    )
+    wc.set_object_pose(inst, Pose(position_m=np.array([5.0, 5.0, 0.0])), settle=False)
+    empty = [wc.render(cam, show_robot=False) for cam in cameras]
+    wc.set_object_pose(inst, pose0, settle=False)
+    ref = [wc.render(cam, show_robot=False) for cam in cameras]
+    worst_top, worst_shape = 1.0, 1.0
+    for turn in turns:
+        rz = rot_z(math.radians(turn))
+        about_axis = Pose.from_rotation(rz, axis - rz @ axis)
+        wc.set_object_pose(inst, about_axis @ pose0, settle=False)
+        turned = [wc.render(cam, show_robot=False) for cam in cameras]
+        worst_top = min(worst_top, _masked_ncc(ref[0], turned[0], empty[0]))
+        for r0, r1, e in zip(ref[1:], turned[1:], empty[1:], strict=True):
+            worst_shape = min(worst_shape, _silhouette_iou(r0, r1, e))
+    wc.set_object_pose(inst, pose0, settle=False)
+    return {
+        "declared": symmetry_name(order),
+        "true": worst_top >= GT_SYMMETRY_MIN_NCC and worst_shape >= GT_SYMMETRY_MIN_IOU,
+        "top_view_min_ncc": worst_top,
+        "oblique_silhouette_min_iou": worst_shape,
+    }
 
 
 IR_HAND_Z_M = 0.40  # hand height for the IR reading over the scan spot
@@ -113,11 +241,21 @@ def objects(quick: bool, seed: int) -> list[str]:
     return names
 
 
+def select(names: list[str], patterns: list[str] | None) -> list[str]:
+    """The names containing any of the patterns (all names when there are none)."""
+    if not patterns:
+        return names
+    chosen = [n for n in names if any(p in n for p in patterns)]
+    if not chosen:
+        raise SystemExit(f"no benchmark object matches {patterns}; objects: {', '.join(names)}")
+    return chosen
+
+
 def run(args: argparse.Namespace) -> dict[str, object]:
     """Run the benchmark; returns the results document."""
     rng = np.random.default_rng(args.seed)
     robot = SimRobot(SimConfig(seed=args.seed, cache_dir=args.cache_dir))
-    names = objects(args.quick, args.seed)
+    names = select(objects(args.quick, args.seed), args.objects)
     placements = 3 if args.quick else args.placements
     localizers = {k: Localizer(c) for k, c in ABLATIONS.items()}
     rows: list[dict[str, object]] = []
@@ -143,6 +281,10 @@ def run(args: argparse.Namespace) -> dict[str, object]:
             camera_x_yaw_rad=math.pi,
         )
         scan_T_object = robot.workcell.object_pose(inst)
+        judged = judge_symmetry(robot, inst, crops[0])
+        order = crops[0].rotational_symmetry
+        # A symmetry the object does not really have must not excuse flips: score raw.
+        scored_order = order if judged["true"] in (None, True) else 1
         # Servo at the lowest safe height: the finest template that the hand can reach.
         servo_h = min(safe[0], WORKSPACE_MAX_HAND_Z_M + 0.105)
         obj_rows = []
@@ -181,11 +323,17 @@ def run(args: argparse.Namespace) -> dict[str, object]:
                 continue
             k = res.registration.template_index
             truth = now_T_object @ scan_T_object.inverse() @ registered_frame(crops[k])
-            pos, yaw_err = errors(res.table_T_object, truth)
-            pos1, yaw1 = errors(res.estimates[0], truth)
+            pos, yaw_raw = errors(res.table_T_object, truth)
+            pos1, yaw1_raw = errors(res.estimates[0], truth)
+            yaw_err = yaw_modulo_deg(yaw_raw, scored_order)
+            yaw1 = yaw_modulo_deg(yaw1_raw, scored_order)
             row.update(
                 pos_err_mm=pos,
                 yaw_err_deg=yaw_err,
+                yaw_err_deg_raw=yaw_raw,
+                yaw_defined=res.yaw_defined,
+                symmetry_order=res.symmetry_order,
+                single_shot_yaw_err_deg_raw=yaw1_raw,
                 iterations=res.iterations,
                 converged=res.converged,
                 score=res.registration.score,
@@ -200,7 +348,11 @@ def run(args: argparse.Namespace) -> dict[str, object]:
                 t1 = time.perf_counter()
                 try:
                     reg = loc.locate(final_image, [crops[k]])
-                    pe, ye = errors(reg.table_T_object(), truth)
+                    pe, ye_raw = errors(
+                        reg.table_T_object(yaw_if_undefined_rad=reg.camera_yaw_rad), truth
+                    )
+                    ye_mod = yaw_modulo_deg(ye_raw, scored_order)
+                    ye = float("nan") if ye_mod is None else ye_mod
                 except LocalizationError:
                     pe, ye = float("nan"), float("nan")
                 row[f"final_view_{key}"] = {
@@ -211,8 +363,17 @@ def run(args: argparse.Namespace) -> dict[str, object]:
             rows.append(row)
             obj_rows.append(row)
         ok = [rw for rw in obj_rows if "pos_err_mm" in rw]
+        scored_yaw = [float(rw["yaw_err_deg"]) for rw in ok if rw["yaw_err_deg"] is not None]  # type: ignore[arg-type]
         summary_obj = {
             "object": name,
+            "symmetry_detected": symmetry_name(order),
+            "symmetry_judged_true": judged["true"],
+            "symmetry_judge_top_view_min_ncc": judged["top_view_min_ncc"],
+            "symmetry_judge_oblique_silhouette_min_iou": judged["oblique_silhouette_min_iou"],
+            "yaw_scored_modulo": symmetry_name(scored_order),
+            "yaw_err_deg_raw_max": float(np.max([rw["yaw_err_deg_raw"] for rw in ok]))
+            if ok
+            else None,
             "top_m": top,
             "templates": len(crops),
             "servo_camera_height_m": servo_h,
@@ -220,15 +381,14 @@ def run(args: argparse.Namespace) -> dict[str, object]:
             "failures": len(obj_rows) - len(ok),
             "pos_err_mm_median": float(np.median([rw["pos_err_mm"] for rw in ok])) if ok else None,
             "pos_err_mm_max": float(np.max([rw["pos_err_mm"] for rw in ok])) if ok else None,
-            "yaw_err_deg_median": float(np.median([rw["yaw_err_deg"] for rw in ok]))
-            if ok
-            else None,
-            "yaw_err_deg_max": float(np.max([rw["yaw_err_deg"] for rw in ok])) if ok else None,
+            "yaw_err_deg_median": float(np.median(scored_yaw)) if scored_yaw else None,
+            "yaw_err_deg_max": float(np.max(scored_yaw)) if scored_yaw else None,
             "iterations_median": float(np.median([rw["iterations"] for rw in ok])) if ok else None,
         }
         per_object.append(summary_obj)
         print(
-            f"{name:28s} top {f'{top:.3f}' if top is not None else '  -  '} "
+            f"{name:28s} sym {symmetry_name(order):10s} true {judged['true']!s:5s} "
+            f"top {f'{top:.3f}' if top is not None else '  -  '} "
             f"h {servo_h:.3f}  pos med {summary_obj['pos_err_mm_median'] or float('nan'):6.2f} "
             f"max {summary_obj['pos_err_mm_max'] or float('nan'):6.2f} mm  yaw med "
             f"{summary_obj['yaw_err_deg_median'] or float('nan'):6.2f} max "
@@ -258,11 +418,14 @@ def assemble(
     """The results document with its summary."""
     ok = [r for r in rows if "pos_err_mm" in r]
     pos = [float(r["pos_err_mm"]) for r in ok]  # type: ignore[arg-type]
-    yaw = [float(r["yaw_err_deg"]) for r in ok]  # type: ignore[arg-type]
+    # Yaw modulo the model's (judged-true) symmetry; None = continuous, not scored.
+    yaw = [float(r["yaw_err_deg"]) for r in ok if r["yaw_err_deg"] is not None]  # type: ignore[arg-type]
+    yaw_raw = [float(r["yaw_err_deg_raw"]) for r in ok]  # type: ignore[arg-type]
     fails = [r for r in rows if "pos_err_mm" not in r]
     # Failed placements count as misses at infinite error in the percentiles.
     pos_all = pos + [float("inf")] * len(fails)
     yaw_all = yaw + [float("inf")] * len(fails)
+    yaw_raw_all = yaw_raw + [float("inf")] * len(fails)
 
     def pct_all(values: list[float], q: float) -> float:
         return float(np.percentile(np.asarray(values), q)) if values else float("nan")
@@ -280,20 +443,40 @@ def assemble(
             "ms_median": pct(ms, 50),
         }
     single_pos = [float(r["single_shot_pos_err_mm"]) for r in ok]  # type: ignore[arg-type]
-    single_yaw = [float(r["single_shot_yaw_err_deg"]) for r in ok]  # type: ignore[arg-type]
+    single_yaw = [
+        float(r["single_shot_yaw_err_deg"])  # type: ignore[arg-type]
+        for r in ok
+        if r["single_shot_yaw_err_deg"] is not None
+    ]
+    symmetric = [o for o in per_object if o["symmetry_detected"] != "none"]
     summary = {
         "objects": len(names),
         "placements": len(rows),
         "failures": len(fails),
+        "yaw_scoring": "yaw error modulo the rotational symmetry the model records (detected "
+        "by the robot from its templates), n-fold: modulo 360/n, continuous: not scored; a "
+        "symmetry the simulator judges false is scored symmetry-blind. *_raw: symmetry-blind.",
         "pos_err_mm_median": pct_all(pos_all, 50),
         "pos_err_mm_p95": pct_all(pos_all, 95),
         "yaw_err_deg_median": pct_all(yaw_all, 50),
         "yaw_err_deg_p95": pct_all(yaw_all, 95),
-        # Half-turn flips of two-fold symmetric tops (mustard bottle, some procedural shapes):
-        # the yaw error with a 180° ambiguity allowed, to show which errors are flips.
-        "yaw_err_deg_mod180_median": pct([min(v, 180.0 - v) for v in yaw], 50),
-        "yaw_err_deg_mod180_p95": pct([min(v, 180.0 - v) for v in yaw], 95),
-        "flips_over_90deg": sum(v > 90.0 for v in yaw),
+        "yaw_scored_placements": len(yaw),
+        "yaw_undefined_placements": sum(r["yaw_err_deg"] is None for r in ok),
+        "yaw_err_deg_raw_median": pct_all(yaw_raw_all, 50),
+        "yaw_err_deg_raw_p95": pct_all(yaw_raw_all, 95),
+        "flips_over_90deg_raw": sum(v > 90.0 for v in yaw_raw),
+        "flips_over_90deg_scored": sum(v > 90.0 for v in yaw),
+        "symmetry": {
+            "declared": {str(o["object"]): o["symmetry_detected"] for o in symmetric},
+            "judged_true": sum(o["symmetry_judged_true"] is True for o in symmetric),
+            "judged_false": [
+                str(o["object"]) for o in symmetric if o["symmetry_judged_true"] is False
+            ],
+            "judge": "simulator renders of the object really turned by each allowed angle "
+            "about the registered origin, against the unturned object: template camera masked "
+            f"NCC >= {GT_SYMMETRY_MIN_NCC} (appearance) and 4 oblique cameras silhouette IoU "
+            f">= {GT_SYMMETRY_MIN_IOU} (shape, e.g. a mug's handle)",
+        },
         "servo_iterations_median": pct([float(r["iterations"]) for r in ok], 50),  # type: ignore[arg-type]
         "servo_iterations_max": max((int(r["iterations"]) for r in ok), default=0),  # type: ignore[call-overload]
         "converged_fraction": (sum(bool(r["converged"]) for r in ok) / len(ok)) if ok else 0.0,
@@ -330,6 +513,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="6 objects × 3 placements")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--placements", type=int, default=10)
+    parser.add_argument(
+        "--objects", nargs="*", default=None, help="only objects whose name contains one of these"
+    )
     parser.add_argument("--cache-dir", default=None)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
@@ -346,6 +532,14 @@ def main(argv: list[str] | None = None) -> int:
         ("yaw_err_deg_p95", 5),
     ):
         print(f"{key:34s} {s[key]:14.2f} {b[key]:12.2f} {tgt:8}")
+    print(
+        f"{'yaw_err_deg_raw_median / p95':34s} {s['yaw_err_deg_raw_median']:14.2f} "
+        f"{s['yaw_err_deg_raw_p95']:12.2f}  (symmetry-blind)"
+    )
+    print(
+        f"yaw scored on {s['yaw_scored_placements']} placements, undefined (continuous) on "
+        f"{s['yaw_undefined_placements']}; symmetry {s['symmetry']}"
+    )
     print(f"{'servo_iterations_median':34s} {s['servo_iterations_median']:14.1f}")
     print(
         f"objects {s['objects']}, placements {s['placements']}, failures {s['failures']}, "

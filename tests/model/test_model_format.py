@@ -21,6 +21,8 @@ import moc.model.io as model_io
 from moc.errors import ModelFormatError
 from moc.geometry import Pose, crane_pose
 from moc.model import (
+    CONTINUOUS_SYMMETRY,
+    FORMAT_VERSION,
     BoundingBox,
     Crop,
     DepthData,
@@ -642,3 +644,54 @@ def test_failed_overwrite_keeps_the_old_model(
 def test_hidden_folder_names_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ModelFormatError, match=r"must not be empty or start with '\.'"):
         write_model(_minimal_model(), tmp_path / ".obj")
+
+
+# --- rotational symmetry of registration templates (format 1.1) --------------------------------
+
+
+def test_rotational_symmetry_round_trips(tmp_path: Path, full_model: ObjectModel) -> None:
+    orders = (4, CONTINUOUS_SYMMETRY, 1, 2)
+    registration = tuple(
+        replace(crop, rotational_symmetry=order)
+        for crop, order in zip(full_model.registration, orders, strict=True)
+    )
+    model = replace(full_model, registration=registration)
+    folder = write_model(model, tmp_path / "sym")
+    entries = _load(folder / "registration" / "registration.yaml")["registration"]
+    assert [e["rotational_symmetry"] for e in entries] == [4, "continuous", 1, 2]
+    assert _load(folder / "model.yaml")["format_version"] == FORMAT_VERSION == "1.1"
+    back = read_model(folder)
+    assert [c.rotational_symmetry for c in back.registration] == list(orders)
+    assert back == model
+
+
+def test_format_1_0_registration_without_symmetry_reads_as_asymmetric(written: Path) -> None:
+    def drop(data: dict[str, Any]) -> None:
+        for entry in data["registration"]:
+            del entry["rotational_symmetry"]
+
+    _edit_section(written, "registration/registration.yaml", drop)
+    _edit_model_yaml(written, lambda top: top.update(format_version="1.0"))
+    _reindex(written)
+    back = read_model(written)
+    assert [c.rotational_symmetry for c in back.registration] == [1, 1, 1, 1]
+
+
+@pytest.mark.parametrize("bad", ["three", 0, -2, 361, 2.5, True, None])
+def test_invalid_rotational_symmetry_is_named(written: Path, bad: object) -> None:
+    _edit_section(
+        written,
+        "registration/registration.yaml",
+        lambda data: data["registration"][1].update(rotational_symmetry=bad),
+    )
+    message = _rejected(written)
+    assert message.startswith(
+        "registration/registration.yaml: field 'registration[1].rotational_symmetry' must be 1 "
+        "(no symmetry), an integer n in 2..360 (n-fold) or 'continuous', got "
+    )
+
+
+@pytest.mark.parametrize("bad", [-1, 361, 1.0, True, "continuous"])
+def test_registration_crop_rejects_invalid_symmetry(full_model: ObjectModel, bad: Any) -> None:
+    with pytest.raises(ModelFormatError, match=r"RegistrationCrop\.rotational_symmetry must be 1"):
+        replace(full_model.registration[0], rotational_symmetry=bad)

@@ -2,8 +2,10 @@
 
 from moc.model.io import format_summary, read_model, validate_model, write_model
 from moc.model.schema import (
+    CONTINUOUS_SYMMETRY,
     FORMAT_VERSION,
     GRASP_OUTCOMES,
+    MAX_SYMMETRY_ORDER,
     SCAN_KINDS,
     SUPPORTED_MAJOR,
     BoundingBox,
@@ -24,8 +26,10 @@ from moc.model.schema import (
 )
 
 __all__ = [
+    "CONTINUOUS_SYMMETRY",
     "FORMAT_VERSION",
     "GRASP_OUTCOMES",
+    "MAX_SYMMETRY_ORDER",
     "SCAN_KINDS",
     "SUPPORTED_MAJOR",
     "BoundingBox",

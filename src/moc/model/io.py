@@ -27,8 +27,10 @@ from moc.model.fields import (
     sorted_plain,
 )
 from moc.model.schema import (
+    CONTINUOUS_SYMMETRY,
     FORMAT_VERSION,
     GRASP_OUTCOMES,
+    MAX_SYMMETRY_ORDER,
     NAME_RE,
     SCAN_KINDS,
     SUPPORTED_MAJOR,
@@ -133,6 +135,7 @@ def encode_model(model: ObjectModel) -> dict[str, bytes]:
                 "height_px": int(reg.rgb.shape[0]),
                 "m_per_px": reg.m_per_px,
                 "table_T_camera": pose_dict(reg.table_T_camera),
+                "rotational_symmetry": _symmetry_text(reg.rotational_symmetry),
             }
         )
     out[REGISTRATION_YAML] = dump_yaml({"registration": reg_entries})
@@ -479,6 +482,31 @@ def _parse_crops(reader: _Reader) -> tuple[Crop, ...]:
     return tuple(crops)
 
 
+SYMMETRY_CONTINUOUS_TEXT = "continuous"
+
+
+def _symmetry_text(order: int) -> int | str:
+    return SYMMETRY_CONTINUOUS_TEXT if order == CONTINUOUS_SYMMETRY else order
+
+
+def _parse_symmetry(entry: Fields) -> int:
+    # Absent in models written before format 1.1: those templates were taken as asymmetric.
+    value = entry.get("rotational_symmetry", 1)
+    if value == SYMMETRY_CONTINUOUS_TEXT:
+        return CONTINUOUS_SYMMETRY
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or not 1 <= value <= MAX_SYMMETRY_ORDER
+    ):
+        raise entry.error(
+            "rotational_symmetry",
+            f"must be 1 (no symmetry), an integer n in 2..{MAX_SYMMETRY_ORDER} (n-fold) or "
+            f"'{SYMMETRY_CONTINUOUS_TEXT}', got {value!r}",
+        )
+    return value
+
+
 def _parse_registration(reader: _Reader) -> tuple[RegistrationCrop, ...]:
     reader.require(REGISTRATION_YAML)
     out = []
@@ -494,6 +522,7 @@ def _parse_registration(reader: _Reader) -> tuple[RegistrationCrop, ...]:
                     height_m=entry.number("height_m"),
                     table_T_camera=entry.pose("table_T_camera"),
                     m_per_px=m_per_px,
+                    rotational_symmetry=_parse_symmetry(entry),
                 )
             )
     return tuple(out)

@@ -18,10 +18,14 @@ from moc.errors import ModelFormatError
 from moc.geometry import Pose
 from moc.types import CameraIntrinsics
 
-FORMAT_VERSION = "1.0"
+FORMAT_VERSION = "1.1"
 SUPPORTED_MAJOR = 1
 SCAN_KINDS = ("basic", "minimal", "other")
 GRASP_OUTCOMES = ("success", "failure")
+# RegistrationCrop.rotational_symmetry: 1 = none, n >= 2 = the top view repeats every 360/n
+# degrees, CONTINUOUS_SYMMETRY = the same at every rotation (yaw is undefined).
+CONTINUOUS_SYMMETRY = 0
+MAX_SYMMETRY_ORDER = 360
 
 # Names become file names (detector arrays) or YAML keys (phases), so keep them portable.
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
@@ -300,6 +304,10 @@ class RegistrationCrop(_DeepEq):
     height_m: float
     table_T_camera: Pose
     m_per_px: float  # metres per pixel at the table surface
+    # Rotational symmetry of the template about its centre, detected at scan time:
+    # 1 = none (the default, and what models written before format 1.1 mean), n >= 2 =
+    # n-fold (yaw is known modulo 360/n degrees), CONTINUOUS_SYMMETRY (0) = yaw undefined.
+    rotational_symmetry: int = 1
 
     def __post_init__(self) -> None:
         _check_rgb(self.rgb, "RegistrationCrop.rgb")
@@ -309,6 +317,21 @@ class RegistrationCrop(_DeepEq):
         if m_per_px <= 0.0:
             raise ModelFormatError(f"RegistrationCrop.m_per_px must be > 0, got {m_per_px!r}")
         _set(self, "m_per_px", m_per_px)
+        check_symmetry(self.rotational_symmetry, "RegistrationCrop.rotational_symmetry")
+
+
+def check_symmetry(value: object, where: str) -> int:
+    """value if it is a valid rotational symmetry order, else a ModelFormatError."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or not (value == CONTINUOUS_SYMMETRY or 1 <= value <= MAX_SYMMETRY_ORDER)
+    ):
+        raise ModelFormatError(
+            f"{where} must be 1 (no symmetry), an integer n in 2..{MAX_SYMMETRY_ORDER} "
+            f"(n-fold) or {CONTINUOUS_SYMMETRY} (CONTINUOUS_SYMMETRY), got {value!r}"
+        )
+    return int(value)
 
 
 def _empty_cloud() -> NDArray[np.float32]:

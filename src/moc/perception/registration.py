@@ -30,13 +30,28 @@ table are table texture, which does not move with the object; they are masked ou
 where it was at scan time. The search is coarse to fine: all rotations at half resolution
 over the whole image, the best few candidates refined in rotation (a shrinking bracket) and
 scale (3 scales, step 1.02) at full resolution in a small window, then a parabolic sub-pixel
-fit of the correlation peak in x, y and rotation.
+fit of the correlation peak in x, y and rotation. When turns more than 10° apart score
+within tie_margin of each other (a near-symmetric view, whose whole-disc NCC hardly sees
+the detail that tells them apart), they are re-ranked by their worst wedge's NCC.
+
+Symmetry
+--------
+A template whose top view repeats under rotation (a can's lid, an orange, a Rubik's cube
+face) gives a yaw only modulo its symmetry. `detect_rotational_symmetry` decides this from
+the template alone at scan time: the template, rotated about a common centre, is compared
+with itself (NCC in each of 24 wedges of its disc, the worst wedge counting, so a small
+handle is not outvoted by a large symmetric rim); order n if it matches at every multiple
+of 360/n degrees, continuous if it matches at every sampled rotation. The scan then centres
+the camera on that rotation centre, so the registered frame's origin sits on the symmetry
+axis, and stores the order in the crop (RegistrationCrop.rotational_symmetry). `locate`
+reports yaw modulo 360/n (the representative nearest the current camera's x axis) and, for
+continuous symmetry, no yaw at all (Registration.theta_rad is None).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -45,7 +60,7 @@ from numpy.typing import NDArray
 
 from moc.errors import ConfigError, LocalizationError
 from moc.geometry import Pose, rot_z
-from moc.model import RegistrationCrop
+from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.types import CameraIntrinsics, Image
 
 FloatArray = NDArray[np.float64]
@@ -183,6 +198,14 @@ class RegistrationConfig:
     static_diff_threshold: float = 18.0  # grey levels
     # Blur (sigma, template pixels) applied to both images before matching.
     blur_sigma_px: float = 0.7
+    # Near-ties between turns (asymmetric templates only): candidates whose score is within
+    # tie_margin of the best, at least tie_min_turn_deg away, are re-ranked by their worst
+    # wedge's NCC (tie_wedges wedges); up to tie_candidates coarse turns are refined for it.
+    # tie_margin = 0 turns this off.
+    tie_margin: float = 0.03
+    tie_candidates: int = 8
+    tie_min_turn_deg: float = 10.0
+    tie_wedges: int = 24
 
     def __post_init__(self) -> None:
         if self.coarse_rotations < 1:
@@ -211,6 +234,10 @@ class RegistrationConfig:
             )
         if self.blur_sigma_px < 0:
             raise ConfigError(f"blur_sigma_px must be >= 0, got {self.blur_sigma_px}")
+        if not 0.0 <= self.tie_margin <= 1.0:
+            raise ConfigError(f"tie_margin must be in [0, 1], got {self.tie_margin}")
+        if self.tie_candidates < 1 or self.tie_wedges < 1:
+            raise ConfigError("tie_candidates and tie_wedges must be >= 1")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -219,22 +246,48 @@ class Registration:
 
     offset_px is where the template centre was found in the image, relative to the
     principal point (u right, v down, full-resolution image pixels); rotation_rad is the
-    template's rotation in the image (from +u towards +v); scale the magnification ratio found.
+    template's rotation in the image (from +u towards +v), reduced modulo the template's
+    symmetry to the turn nearest zero (0 for continuous symmetry); scale the magnification
+    ratio found. theta_rad is the registered x axis's yaw modulo 2π/symmetry_order, or None
+    when the template is continuously symmetric (yaw undefined); raw_theta_rad is the yaw
+    of the best match ignoring symmetry (for diagnostics only: with symmetry it is one of
+    several equally good answers).
     """
 
     x_m: float
     y_m: float
-    theta_rad: float
+    theta_rad: float | None
     table_z_m: float
     score: float
     template_index: int
     offset_px: tuple[float, float]
     rotation_rad: float
     scale: float
+    symmetry_order: int = 1  # the template's RegistrationCrop.rotational_symmetry
+    raw_theta_rad: float = 0.0
+    camera_yaw_rad: float = 0.0  # yaw of the image's x axis on the table
 
-    def table_T_object(self) -> Pose:
-        """The registered frame's current pose in the table frame."""
-        return planar_pose(self.x_m, self.y_m, self.table_z_m, self.theta_rad)
+    @property
+    def yaw_defined(self) -> bool:
+        """False for a continuously symmetric template: any yaw is equally right."""
+        return self.theta_rad is not None
+
+    def table_T_object(self, *, yaw_if_undefined_rad: float | None = None) -> Pose:
+        """The registered frame's current pose in the table frame.
+
+        For a continuously symmetric template the yaw is undefined: pass the yaw to use
+        (any is equally right, e.g. the current camera's, camera_yaw_rad) or get a
+        LocalizationError.
+        """
+        theta = self.theta_rad
+        if theta is None:
+            if yaw_if_undefined_rad is None:
+                raise LocalizationError(
+                    "the template is continuously symmetric, so its yaw is undefined; "
+                    "pass yaw_if_undefined_rad to choose one"
+                )
+            theta = yaw_if_undefined_rad
+        return planar_pose(self.x_m, self.y_m, self.table_z_m, theta)
 
 
 @dataclass(frozen=True)
@@ -441,16 +494,76 @@ class Localizer:
         results = sorted(results, key=lambda cand: -cand.score)
         chosen: list[_Candidate] = []
         min_sep = 2.0 * math.pi / cfg.coarse_rotations * 1.5
+        # Beyond cfg.candidates, more only while they score nearly as well as the best: a
+        # near-symmetric view (a ring with a small handle) needs its true turn among them.
+        limit = max(cfg.candidates, cfg.tie_candidates if cfg.tie_margin > 0 else 0)
         for cand in results:
+            if len(chosen) >= cfg.candidates and cand.score < results[0].score - cfg.tie_margin:
+                break
             if all(
                 abs(math.remainder(cand.angle_rad - other.angle_rad, 2 * math.pi)) > min_sep
                 or math.hypot(cand.x_px - other.x_px, cand.y_px - other.y_px) > 8
                 for other in chosen
             ):
                 chosen.append(cand)
-            if len(chosen) == cfg.candidates:
+            if len(chosen) == limit:
                 break
         return chosen
+
+    def _break_tie(
+        self,
+        image: NDArray[np.float32],
+        template: NDArray[np.float32],
+        refined: list[_Candidate],
+        best: _Candidate,
+    ) -> _Candidate:
+        """Among refined candidates scoring within tie_margin of the best at other turns,
+        the one whose worst wedge matches best (see _wedge_score): the whole-disc NCC of a
+        near-symmetric view hardly sees the detail that tells its turns apart."""
+        cfg = self.config
+        rivals = [
+            cand
+            for cand in refined
+            if cand is not best
+            and cand.score >= best.score - cfg.tie_margin
+            and abs(math.remainder(cand.angle_rad - best.angle_rad, 2 * math.pi))
+            > math.radians(cfg.tie_min_turn_deg)
+        ]
+        if not rivals:
+            return best
+        scored = [(self._wedge_score(image, template, cand), cand) for cand in [best, *rivals]]
+        return max(scored, key=lambda item: item[0])[1]
+
+    def _wedge_score(
+        self, image: NDArray[np.float32], template: NDArray[np.float32], cand: _Candidate
+    ) -> float:
+        """The worst, over cfg.tie_wedges wedges of the template's disc, NCC of the template
+        turned and scaled as cand against the image around cand (static table masked)."""
+        tpl = _rotated(template, cand.angle_rad, cand.scale, "circle")
+        side = tpl.shape[0]
+        patch = cv2.getRectSubPix(image, (side, side), (cand.x_px, cand.y_px))
+        keep = _circle_mask(side) > 0
+        if self._weights is not None:
+            keep &= _rotated(self._weights, cand.angle_rad, cand.scale, "circle") > 0.5
+        c = (side - 1) / 2.0
+        yy, xx = np.mgrid[0:side, 0:side]
+        wedge = (
+            np.floor(
+                (np.arctan2(yy - c, xx - c) + math.pi) * self.config.tie_wedges / (2 * math.pi)
+            ).astype(int)
+            % self.config.tie_wedges
+        )
+        worst = 1.0
+        for k in range(self.config.tie_wedges):
+            m = keep & (wedge == k)
+            if np.count_nonzero(m) < 20:
+                continue
+            a = patch[m] - patch[m].mean()
+            b = tpl[m] - tpl[m].mean()
+            denom = float(np.linalg.norm(a) * np.linalg.norm(b))
+            if denom > 0:
+                worst = min(worst, float(a @ b) / denom)
+        return worst
 
     def _exhaustive(self, image: NDArray[np.float32], template: NDArray[np.float32]) -> _Candidate:
         """Every rotation × scale over the whole image (the reference's search; a baseline)."""
@@ -608,11 +721,10 @@ class Localizer:
         if cfg.search == "exhaustive":
             best = self._exhaustive(work, tpl)
         else:
-            best = None
-            for cand in self._coarse(work, tpl):
-                refined, _ = self._refine(work, tpl, cand)
-                if best is None or refined.score > best.score:
-                    best = refined
+            refined = [self._refine(work, tpl, cand)[0] for cand in self._coarse(work, tpl)]
+            best = max(refined, key=lambda cand: cand.score)
+            if cfg.tie_margin > 0 and crop.rotational_symmetry == 1:
+                best = self._break_tie(work, tpl, refined, best)
         assert best is not None
         if best.score < threshold:
             raise LocalizationError(
@@ -626,7 +738,15 @@ class Localizer:
         u_px = (best.x_px + 0.5) / sx - 0.5
         v_px = (best.y_px + 0.5) / sy - 0.5
         point = pixel_ray_table(cam, intr, u_px, v_px, table_z_m)
-        theta = _axis_yaw(cam, math.cos(best.angle_rad), math.sin(best.angle_rad))
+        raw_theta = _axis_yaw(cam, math.cos(best.angle_rad), math.sin(best.angle_rad))
+        order = crop.rotational_symmetry
+        theta: float | None
+        if order == CONTINUOUS_SYMMETRY:
+            rotation, theta = 0.0, None
+        else:
+            # Of the n equally good turns, the one nearest the camera's own x axis.
+            rotation = math.remainder(best.angle_rad, 2 * math.pi / order)
+            theta = _axis_yaw(cam, math.cos(rotation), math.sin(rotation))
         return Registration(
             x_m=float(point[0]),
             y_m=float(point[1]),
@@ -635,9 +755,232 @@ class Localizer:
             score=best.score,
             template_index=index,
             offset_px=(u_px - intr.cx_px, v_px - intr.cy_px),
-            rotation_rad=math.remainder(best.angle_rad, 2 * math.pi),
+            rotation_rad=rotation,
             scale=best.scale,
+            symmetry_order=order,
+            raw_theta_rad=raw_theta,
+            camera_yaw_rad=_axis_yaw(cam, 1.0, 0.0),
         )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SymmetryConfig:
+    """Settings of detect_rotational_symmetry (defaults measured on the localization
+    benchmark's objects)."""
+
+    # The self-match counts if the rotated template scores at least this: masked NCC of
+    # the whole disc when finding the rotation centre, then the worst wedge's NCC.
+    min_score: float = 0.93
+    sectors: int = 24
+    # Orders tested for n-fold symmetry; continuous is tested on a grid of this step.
+    max_order: int = 8
+    continuous_step_deg: float = 15.0
+    # Radius of the compared disc, as a fraction of the template side; the rotation centre
+    # may sit up to search_fraction of the side away from the template centre.
+    disc_fraction: float = 0.4
+    search_fraction: float = 0.1
+    blur_sigma_px: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not -1.0 <= self.min_score <= 1.0:
+            raise ConfigError(f"min_score must be in [-1, 1], got {self.min_score}")
+        if self.sectors < 1:
+            raise ConfigError(f"sectors must be >= 1, got {self.sectors}")
+        if self.max_order < 2:
+            raise ConfigError(f"max_order must be >= 2, got {self.max_order}")
+        if not 0.0 < self.continuous_step_deg <= 90.0:
+            raise ConfigError(
+                f"continuous_step_deg must be in (0, 90], got {self.continuous_step_deg}"
+            )
+        if not 0.05 <= self.disc_fraction <= 0.5:
+            raise ConfigError(f"disc_fraction must be in [0.05, 0.5], got {self.disc_fraction}")
+        if not 0.0 <= self.search_fraction <= 0.2:
+            raise ConfigError(f"search_fraction must be in [0, 0.2], got {self.search_fraction}")
+        if self.disc_fraction + self.search_fraction > 0.5:
+            raise ConfigError("disc_fraction + search_fraction must be <= 0.5")
+        _check_positive(self.blur_sigma_px, "blur_sigma_px")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SymmetryEstimate:
+    """A template's rotational symmetry and the rotation centre it was found about.
+
+    order: 1 none, n >= 2 n-fold, CONTINUOUS_SYMMETRY (0) continuous. centre_offset_px is the
+    rotation centre relative to the template centre (u right, v down, template pixels;
+    (0, 0) when order is 1). scores_by_deg: the self-match score at each tested turn.
+    """
+
+    order: int
+    centre_offset_px: tuple[float, float]
+    scores_by_deg: dict[float, float]
+
+
+def _self_match(
+    gray: NDArray[np.float32], angle_deg: float, centre: tuple[float, float], cfg: SymmetryConfig
+) -> tuple[float, tuple[float, float], NDArray[np.float64]]:
+    """Best score of gray rotated by angle about centre against gray within a small window:
+    (score, shift found, the rotation's 2x2 matrix)."""
+    n = gray.shape[0]
+    r = int(cfg.disc_fraction * n)
+    w = max(1, int(cfg.search_fraction * n))
+    mat = cv2.getRotationMatrix2D(centre, angle_deg, 1.0)
+    rotated = cv2.warpAffine(gray, mat, (n, n), flags=cv2.INTER_LINEAR)
+    ci = round((n - 1) / 2.0)
+    patch = rotated[ci - r : ci + r + 1, ci - r : ci + r + 1]
+    window = gray[ci - r - w : ci + r + w + 1, ci - r - w : ci + r + w + 1]
+    res = cv2.matchTemplate(window, patch, cv2.TM_CCOEFF_NORMED, mask=_disc_mask(2 * r + 1))
+    res = np.nan_to_num(res, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    _, score, _, loc = cv2.minMaxLoc(res)
+    return float(score), (float(loc[0] - w), float(loc[1] - w)), np.asarray(mat[:, :2])
+
+
+def _sector_match(
+    gray: NDArray[np.float32], angle_deg: float, centre: tuple[float, float], cfg: SymmetryConfig
+) -> float:
+    """The worst, over cfg.sectors wedges of the disc, NCC of gray rotated by angle about
+    centre against gray: a small asymmetric detail (a handle, a label's edge) spoils its own
+    wedge even when it barely moves the NCC of the whole disc."""
+    n = gray.shape[0]
+    c0 = (n - 1) / 2.0
+    mat = cv2.getRotationMatrix2D(centre, angle_deg, 1.0)
+    rotated = cv2.warpAffine(gray, mat, (n, n), flags=cv2.INTER_LINEAR)
+    yy, xx = np.mgrid[0:n, 0:n]
+    inside = np.hypot(yy - c0, xx - c0) <= cfg.disc_fraction * n
+    wedge = ((np.arctan2(yy - c0, xx - c0) + math.pi) * cfg.sectors / (2 * math.pi)).astype(int)
+    worst = 1.0
+    for k in range(cfg.sectors):
+        m = inside & (wedge % cfg.sectors == k)
+        a = gray[m] - gray[m].mean()
+        b = rotated[m] - rotated[m].mean()
+        std_a, std_b = float(a.std()), float(b.std())
+        if min(std_a, std_b) < _FLAT_STD:
+            # Nearly uniform: no pattern to correlate, so compare how much pattern there is.
+            score = 1.0 if max(std_a, std_b) < 3.0 * _FLAT_STD else 0.0
+        else:
+            score = float(a @ b) / float(np.linalg.norm(a) * np.linalg.norm(b))
+        worst = min(worst, score)
+    return worst
+
+
+_FLAT_STD = 2.0  # grey levels: a wedge this uniform has no pattern to compare
+
+
+def _disc_mask(side: int) -> NDArray[np.uint8]:
+    mask = np.zeros((side, side), dtype=np.uint8)
+    c = (side - 1) // 2
+    cv2.circle(mask, (c, c), c, 255, -1)
+    return mask
+
+
+def detect_rotational_symmetry(
+    rgb: NDArray[np.uint8], config: SymmetryConfig | None = None
+) -> SymmetryEstimate:
+    """The rotational symmetry of a square registration template (see the module docstring).
+
+    Pass 1 rotates the template about its centre and lets the self-match slide a little, so
+    a rotation centre off the template centre is found (rotating about the centre o when
+    the pattern is symmetric about c shows up as a shift (I - R)(c - o)); pass 2 checks the
+    orders again rotating about that one centre, so every turn must agree on it, and
+    scores each turn by its worst wedge of the disc (see _sector_match).
+    """
+    cfg = config or SymmetryConfig()
+    if rgb.ndim != 3 or rgb.shape[0] != rgb.shape[1] or rgb.shape[0] < 16:
+        raise ConfigError(f"need a square (N, N, 3) template with N >= 16, got {rgb.shape}")
+    gray = _prepare(np.asarray(rgb, dtype=np.uint8), "gray", cfg.blur_sigma_px)
+    n = gray.shape[0]
+    c0 = (n - 1) / 2.0
+    order_angles = {
+        order: [360.0 * k / order for k in range(1, order)] for order in range(2, cfg.max_order + 1)
+    }
+    steps = round(360.0 / cfg.continuous_step_deg)
+    grid = [360.0 * k / steps for k in range(1, steps)]
+    angles = sorted({round(a, 6) for a in grid + [a for v in order_angles.values() for a in v]})
+
+    def orders_passing(scores: dict[float, float]) -> int:
+        if all(scores[round(a, 6)] >= cfg.min_score for a in grid):
+            return CONTINUOUS_SYMMETRY
+        found = 1
+        for order, turns in order_angles.items():
+            if all(scores[round(a, 6)] >= cfg.min_score for a in turns):
+                found = order  # the largest passing order (a 4-fold pattern is also 2-fold)
+        return found
+
+    first: dict[float, tuple[float, tuple[float, float], NDArray[np.float64]]] = {
+        a: _self_match(gray, a, (c0, c0), cfg) for a in angles
+    }
+    order = orders_passing({a: v[0] for a, v in first.items()})
+    if order == 1:
+        return SymmetryEstimate(
+            order=1, centre_offset_px=(0.0, 0.0), scores_by_deg={a: v[0] for a, v in first.items()}
+        )
+    # Least-squares rotation centre from the shifts of the turns that matched.
+    used = [a for a in angles if first[a][0] >= cfg.min_score]
+    if order != CONTINUOUS_SYMMETRY:
+        used = [a for a in used if a in {round(t, 6) for t in order_angles[order]}]
+    rows = np.vstack([np.eye(2) - first[a][2] for a in used])
+    rhs = np.concatenate([np.asarray(first[a][1]) for a in used])
+    offset = np.linalg.lstsq(rows, rhs, rcond=None)[0]
+    centre = (c0 + float(offset[0]), c0 + float(offset[1]))
+    second = {a: _sector_match(gray, a, centre, cfg) for a in angles}
+    order = orders_passing(second)
+    if order == 1:
+        return SymmetryEstimate(order=1, centre_offset_px=(0.0, 0.0), scores_by_deg=second)
+    return SymmetryEstimate(
+        order=order,
+        centre_offset_px=(float(offset[0]), float(offset[1])),
+        scores_by_deg=second,
+    )
+
+
+# A secant gain outside this range (texture far above the table, or a tiny move) is noise.
+_CENTRING_GAIN_RANGE = (0.8, 3.0)
+
+
+def centre_on_symmetry(
+    crop: RegistrationCrop,
+    crop_at: Callable[[float, float], RegistrationCrop],
+    *,
+    x_m: float,
+    y_m: float,
+    max_moves: int = 4,
+    tolerance_px: float = 0.5,
+    config: SymmetryConfig | None = None,
+) -> tuple[float, float, int]:
+    """Where a symmetric object's templates should be centred: (x, y, order).
+
+    crop was taken with the camera straight over (x_m, y_m); crop_at(x, y) takes another
+    from straight over (x, y) at the same height. An asymmetric crop returns (x_m, y_m, 1)
+    without moving. Otherwise the camera steps onto the rotation centre (found in template
+    pixels at the table plane; texture above the table shifts less than the camera moves,
+    so each step is divided by a gain learned from the previous one) until it is within
+    tolerance_px; if the symmetry does not survive the centring, (x_m, y_m, 1).
+    """
+    estimate = detect_rotational_symmetry(crop.rgb, config)
+    if estimate.order == 1:
+        return x_m, y_m, 1
+    xy = np.array([x_m, y_m])
+    gain = 1.0
+    prev: tuple[FloatArray, FloatArray] | None = None
+    for _ in range(max_moves):
+        du, dv = estimate.centre_offset_px
+        if math.hypot(du, dv) <= tolerance_px:
+            break
+        offset = crop.table_T_camera.rotation @ np.array([du, dv, 0.0]) * crop.m_per_px
+        offset_xy = np.asarray(offset[:2], dtype=np.float64)
+        if prev is not None:
+            moved = xy - prev[0]
+            dist2 = float(moved @ moved)
+            if dist2 > 1e-8:
+                measured = float((prev[1] - offset_xy) @ moved) / dist2
+                if _CENTRING_GAIN_RANGE[0] <= measured <= _CENTRING_GAIN_RANGE[1]:
+                    gain = measured
+        prev = (xy.copy(), offset_xy)
+        xy = xy + offset_xy / gain
+        crop = crop_at(float(xy[0]), float(xy[1]))
+        estimate = detect_rotational_symmetry(crop.rgb, config)
+        if estimate.order == 1:
+            return x_m, y_m, 1
+    return float(xy[0]), float(xy[1]), estimate.order
 
 
 def texture_height_m(

@@ -26,7 +26,11 @@ from moc.errors import ConfigError, MocError, MultipleObjectsError, ObjectTouche
 from moc.geometry import Pose, crane_pose
 from moc.model import BoundingBox, Crop, ObjectModel, RegistrationCrop
 from moc.perception.proposals import border_sides, calibrate_reference_level, single_object
-from moc.perception.registration import make_registration_crop, pixel_ray_table
+from moc.perception.registration import (
+    centre_on_symmetry,
+    make_registration_crop,
+    pixel_ray_table,
+)
 from moc.robot.interface import Operator, Robot
 from moc.scan.calibration import (
     Calibration,
@@ -375,23 +379,39 @@ class _Scanner:
         self.clock.start("registration")
         cfg = self.config
         heights = sorted(cfg.calibration.camera_heights_m, reverse=True)  # then down to raster
-        out: list[RegistrationCrop] = []
-        for i, height in enumerate(heights):
-            image = self.look(centre_xy_m[0], centre_xy_m[1], height, 0.0)
+
+        def crop_at(x_m: float, y_m: float, height: float) -> RegistrationCrop:
+            image = self.look(x_m, y_m, height, 0.0)
             cam_z = float(image.table_T_camera.position_m[2])
             m_per_px = (
                 self.cal.m_per_px_at(cam_z) * cfg.registration_crop_px / cfg.registration_out_px
             )
-            out.append(
-                make_registration_crop(
-                    image,
-                    table_z_m=self.cal.table_z_m,
-                    crop_px=cfg.registration_crop_px,
-                    out_px=cfg.registration_out_px,
-                    m_per_px=m_per_px,
-                )
+            return make_registration_crop(
+                image,
+                table_z_m=self.cal.table_z_m,
+                crop_px=cfg.registration_crop_px,
+                out_px=cfg.registration_out_px,
+                m_per_px=m_per_px,
             )
+
+        out: list[RegistrationCrop] = []
+        for i, height in enumerate(heights):
+            out.append(crop_at(centre_xy_m[0], centre_xy_m[1], height))
             self._report("registration", i + 1, len(heights))
+        # The lowest (finest) template decides the object's rotational symmetry; a symmetric
+        # object's templates are retaken centred on its rotation centre, so the registered
+        # origin sits on the symmetry axis (no extra motion for an asymmetric object).
+        lowest = heights[-1]
+        x_c, y_c, order = centre_on_symmetry(
+            out[-1],
+            lambda x, y: crop_at(x, y, lowest),
+            x_m=centre_xy_m[0],
+            y_m=centre_xy_m[1],
+        )
+        if order != 1:
+            if (x_c, y_c) != centre_xy_m:
+                out = [crop_at(x_c, y_c, height) for height in heights]
+            out = [replace(crop, rotational_symmetry=order) for crop in out]
         # Templates are stored lowest first, like the heights in the reference.
         return tuple(sorted(out, key=lambda r: r.height_m))
 

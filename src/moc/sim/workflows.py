@@ -16,7 +16,7 @@ import numpy as np
 from moc.errors import ConfigError
 from moc.fileio import moc_cache_dir
 from moc.geometry import Pose
-from moc.model import ObjectModel, read_model, write_model
+from moc.model import CONTINUOUS_SYMMETRY, ObjectModel, read_model, write_model
 from moc.perception.detector import Detector
 from moc.perception.registration import registered_frame
 from moc.scan.basic import scan_object
@@ -212,7 +212,11 @@ def localize_in_sim(
             "detected_at_xy_m": [round(v, 4) for v in start],
             "x_m": round(float(estimate.position_m[0]), 4),
             "y_m": round(float(estimate.position_m[1]), 4),
-            "theta_deg": round(math.degrees(crane_yaw_of(estimate)), 2),
+            # Yaw modulo the model's rotational symmetry; None when it is continuous.
+            "theta_deg": round(math.degrees(crane_yaw_of(estimate)), 2)
+            if servo.yaw_defined
+            else None,
+            "rotational_symmetry": _symmetry_name(servo.symmetry_order),
             "template_height_m": round(
                 model.registration[servo.registration.template_index].height_m, 3
             ),
@@ -229,17 +233,23 @@ def localize_in_sim(
             frame = registered_frame(model.registration[servo.registration.template_index])
             true_frame = now_T @ scan_T.inverse() @ frame
             pos_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
-            yaw_err = math.degrees(
-                abs(
-                    (crane_yaw_of(true_frame) - crane_yaw_of(estimate) + math.pi) % (2 * math.pi)
-                    - math.pi
-                )
-            )
+            yaw_diff = crane_yaw_of(true_frame) - crane_yaw_of(estimate)
+            yaw_err = math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi)))
             summary["truth_pos_err_mm"] = round(pos_err * 1000.0, 2)
-            summary["truth_yaw_err_deg"] = round(yaw_err, 2)
+            summary["truth_yaw_err_deg_raw"] = round(yaw_err, 2)
+            order = servo.symmetry_order
+            summary["truth_yaw_err_deg"] = (
+                None
+                if order == CONTINUOUS_SYMMETRY
+                else round(math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi / order))), 2)
+            )
         return summary
     finally:
         robot.workcell.close()
+
+
+def _symmetry_name(order: int) -> str:
+    return {1: "none", CONTINUOUS_SYMMETRY: "continuous"}.get(order, f"{order}-fold")
 
 
 def crane_yaw_of(table_T_frame: Pose) -> float:

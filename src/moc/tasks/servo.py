@@ -10,28 +10,35 @@ matches may sit higher up (the top of a mug), where an image offset means less t
 motion. The loop therefore learns this gain from its own motion (a secant estimate: how far
 the measured offset changed per metre the camera moved) and divides it out; at convergence
 the camera is straight over the registered origin, where the gain no longer matters.
+
+Symmetric templates (RegistrationCrop.rotational_symmetry) give yaw modulo 360/n: the loop
+turns the camera only to the nearest equivalent yaw, and for continuous symmetry not at all
+(ServoResult.yaw_defined is False).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, LocalizationError
 from moc.geometry import FloatArray, Pose, crane_pose
-from moc.model import RegistrationCrop
+from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     Registration,
+    centre_on_symmetry,
     make_registration_crop,
     pixel_ray_table,
     planar_pose,
     texture_height_m,
 )
 from moc.robot import Robot
+from moc.types import Image
 
 # Limits of the learned gain (image offset at the table per metre of real offset): 1 for
 # texture on the table, larger for texture above it; outside this range a secant estimate
@@ -56,6 +63,14 @@ class ServoResult:
     estimates: tuple[Pose, ...]  # the registered-frame estimate after each iteration
     robot_time_s: float  # robot clock time spent in this servo
     table_T_hand: Pose  # hand pose at the last capture
+    # The template's rotational symmetry: yaw is known modulo 2π/order; for
+    # CONTINUOUS_SYMMETRY it is undefined and table_T_object carries the last camera's yaw.
+    symmetry_order: int = 1
+
+    @property
+    def yaw_defined(self) -> bool:
+        """False when the template is continuously symmetric (any yaw is equally right)."""
+        return self.symmetry_order != CONTINUOUS_SYMMETRY
 
 
 def hand_pose_for_camera(
@@ -78,6 +93,26 @@ def hand_pose_for_camera(
     return crane_pose(x_m - offset[0], y_m - offset[1], camera_z_m - offset[2], hand_yaw)
 
 
+def _look(
+    robot: Robot,
+    hand_T_camera: Pose,
+    x_m: float,
+    y_m: float,
+    camera_z_m: float,
+    camera_x_yaw_rad: float,
+) -> Image:
+    robot.move_hand(
+        hand_pose_for_camera(
+            hand_T_camera,
+            x_m=x_m,
+            y_m=y_m,
+            camera_z_m=camera_z_m,
+            camera_x_yaw_rad=camera_x_yaw_rad,
+        )
+    )
+    return robot.camera()
+
+
 def capture_registration_crops(
     robot: Robot,
     hand_T_camera: Pose,
@@ -87,25 +122,45 @@ def capture_registration_crops(
     camera_heights_m: Sequence[float],
     camera_x_yaw_rad: float,
     table_z_m: float = 0.0,
+    detect_symmetry: bool = True,
 ) -> list[RegistrationCrop]:
     """Registration crops with the camera straight over (x, y) at each camera height.
 
     Magnification comes from the intrinsics and the camera height (no calibration); the
-    scan's own registration phase uses its calibrated magnification instead.
+    scan's own registration phase uses its calibrated magnification instead. With
+    detect_symmetry the first listed height's template decides the object's rotational
+    symmetry (see moc.perception.registration.centre_on_symmetry): a symmetric object's
+    crops are retaken centred on its rotation centre and all record that order.
     """
-    crops = []
-    for camera_z_m in camera_heights_m:
-        robot.move_hand(
-            hand_pose_for_camera(
-                hand_T_camera,
-                x_m=x_m,
-                y_m=y_m,
-                camera_z_m=camera_z_m,
-                camera_x_yaw_rad=camera_x_yaw_rad,
+    if not camera_heights_m:
+        raise ConfigError("need at least one camera height for registration crops")
+
+    def capture(x: float, y: float) -> list[RegistrationCrop]:
+        return [
+            make_registration_crop(
+                _look(robot, hand_T_camera, x, y, camera_z_m, camera_x_yaw_rad),
+                table_z_m=table_z_m,
             )
-        )
-        crops.append(make_registration_crop(robot.camera(), table_z_m=table_z_m))
-    return crops
+            for camera_z_m in camera_heights_m
+        ]
+
+    crops = capture(x_m, y_m)
+    if not detect_symmetry:
+        return crops
+    x_c, y_c, order = centre_on_symmetry(
+        crops[0],
+        lambda x, y: make_registration_crop(
+            _look(robot, hand_T_camera, x, y, camera_heights_m[0], camera_x_yaw_rad),
+            table_z_m=table_z_m,
+        ),
+        x_m=x_m,
+        y_m=y_m,
+    )
+    if order == 1:
+        return crops
+    if (x_c, y_c) != (x_m, y_m):
+        crops = capture(x_c, y_c)
+    return [dataclasses.replace(crop, rotational_symmetry=order) for crop in crops]
 
 
 def servo_to_object(
@@ -127,8 +182,10 @@ def servo_to_object(
     height_m selects the template (closest camera height above the table); the camera is
     flown at that template's exact height. yaw_rad is the hand yaw of the first view. The
     first move puts the *hand* over start_xy_m, and hand_T_camera is read off the first
-    image, so the loop works on any Robot. Raises LocalizationError if the object is not
-    seen and UnreachableError if a view cannot be reached.
+    image, so the loop works on any Robot; if that view finds the object only weakly or not
+    at all, a second look puts the camera itself over start_xy_m (see _first_fix). Raises
+    LocalizationError if the object is not seen and UnreachableError if a view cannot be
+    reached. With a symmetric template the yaw is modulo its symmetry (ServoResult).
     """
     if max_iterations < 1:
         raise ConfigError(f"max_iterations must be >= 1, got {max_iterations}")
@@ -177,10 +234,21 @@ def servo_to_object(
         # The first view may see a tall object far off-centre, in strong perspective: accept a
         # weaker match there as a coarse fix; every later (centred) view must pass the full
         # threshold, so a wrong first fix still ends in LocalizationError, not a bad pose.
-        first = iterations == 1
-        reg = loc.locate(
-            image, chosen, table_z_m=table_z_m, min_score=first_min_score if first else None
-        )
+        if iterations == 1:
+            reg, image = _first_fix(
+                robot,
+                loc,
+                chosen,
+                image,
+                hand_T_camera=hand_T_camera,
+                start_xy_m=start_xy_m,
+                camera_z_m=camera_z_m,
+                table_z_m=table_z_m,
+                min_score=first_min_score,
+            )
+            hand = robot.hand_pose()
+        else:
+            reg = loc.locate(image, chosen, table_z_m=table_z_m)
         intr = image.intrinsics
         centre = pixel_ray_table(image.table_T_camera, intr, intr.cx_px, intr.cy_px, table_z_m)[:2]
         offset = np.array([reg.x_m, reg.y_m]) - centre
@@ -192,7 +260,8 @@ def servo_to_object(
                 if _GAIN_MIN <= measured <= _GAIN_MAX:
                     gain = measured
         new_xy = centre + offset / gain
-        new_theta = reg.theta_rad
+        # Continuous symmetry: no yaw to servo to, so the camera keeps its own.
+        new_theta = reg.theta_rad if reg.theta_rad is not None else reg.camera_yaw_rad
         # The correction relative to where the camera looks now (after the first iteration
         # that is the previous estimate): the position step and the template's image rotation.
         step_m = float(np.linalg.norm(offset / gain))
@@ -229,4 +298,56 @@ def servo_to_object(
         estimates=tuple(estimates),
         robot_time_s=robot.clock.now_s - start_time_s,
         table_T_hand=hand,
+        symmetry_order=template.rotational_symmetry,
     )
+
+
+def _first_fix(
+    robot: Robot,
+    loc: Localizer,
+    templates: Sequence[RegistrationCrop],
+    image: Image,
+    *,
+    hand_T_camera: Pose,
+    start_xy_m: tuple[float, float],
+    camera_z_m: float,
+    table_z_m: float,
+    min_score: float,
+) -> tuple[Registration, Image]:
+    """The first localization and the image it came from.
+
+    The first view has the hand, not the camera, over the start point, so a small object
+    may sit near the image border, seen from the side. If that view gives no match or only
+    a weak one (below the localizer's full threshold, where a false match on table texture
+    can win), look again with the camera straight over the start point and keep the better.
+    """
+    first_error: LocalizationError | None = None
+    reg: Registration | None = None
+    try:
+        reg = loc.locate(image, templates, table_z_m=table_z_m, min_score=min_score)
+    except LocalizationError as exc:
+        first_error = exc
+    if reg is not None and reg.score >= loc.config.min_score:
+        return reg, image
+    x_axis = image.table_T_camera.rotation[:, 0]
+    robot.move_hand(
+        hand_pose_for_camera(
+            hand_T_camera,
+            x_m=start_xy_m[0],
+            y_m=start_xy_m[1],
+            camera_z_m=camera_z_m,
+            camera_x_yaw_rad=math.atan2(float(x_axis[1]), float(x_axis[0])),
+        )
+    )
+    centred = robot.camera()
+    try:
+        again = loc.locate(centred, templates, table_z_m=table_z_m, min_score=min_score)
+    except LocalizationError:
+        if reg is None:
+            assert first_error is not None
+            raise first_error from None
+        again = None
+    if again is not None and (reg is None or again.score > reg.score):
+        return again, centred
+    assert reg is not None
+    return reg, image

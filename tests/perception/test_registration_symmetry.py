@@ -1,0 +1,198 @@
+"""Rotational symmetry of registration templates, and yaw modulo that symmetry (no simulator)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from moc.errors import ConfigError, LocalizationError
+from moc.geometry import Pose
+from moc.model import CONTINUOUS_SYMMETRY
+from moc.perception.registration import (
+    Localizer,
+    RegistrationConfig,
+    SymmetryConfig,
+    centre_on_symmetry,
+    detect_rotational_symmetry,
+    make_registration_crop,
+    registered_frame,
+)
+from moc.types import CameraIntrinsics, Image
+
+N = 100  # template side, px
+
+
+def _polar(centre_xy: tuple[float, float], side: int = N) -> tuple[NDArray[np.float64], ...]:
+    yy, xx = np.mgrid[0:side, 0:side].astype(np.float64)
+    dx, dy = xx - centre_xy[0], yy - centre_xy[1]
+    return np.hypot(dx, dy), np.arctan2(dy, dx)
+
+
+def _to_rgb(gray: NDArray[Any]) -> NDArray[np.uint8]:
+    g = np.clip(gray, 0, 255).astype(np.uint8)
+    return np.dstack([g, g, g])
+
+
+def _n_fold(order: int, centre_xy: tuple[float, float], side: int = N) -> NDArray[np.uint8]:
+    """A pattern that repeats every 360/order degrees about centre_xy (a spiral of petals)."""
+    r, th = _polar(centre_xy, side)
+    petals = np.cos(order * th + 0.08 * r)
+    rings = np.cos(0.35 * r)
+    return _to_rgb(128 + 60 * petals * (r < 45) + 40 * rings)
+
+
+def _mug(handle: bool) -> NDArray[np.uint8]:
+    """Top view of a mug: a light rim ring around a dark inside, optionally with a handle."""
+    r, _ = _polar(((N - 1) / 2, (N - 1) / 2))
+    gray = 150 + 10 * np.cos(0.9 * r)  # textured table
+    gray = np.where(r < 30, 200.0, gray)
+    gray = np.where(r < 24, 60.0 + 15 * np.cos(0.6 * r), gray)
+    out = np.ascontiguousarray(_to_rgb(gray))
+    if handle:
+        # A loop handle on the rim's right, inside the compared disc (radius 40 px).
+        cv2.rectangle(out, (76, 40), (89, 60), (220, 220, 220), -1)
+        cv2.rectangle(out, (80, 45), (85, 55), (150, 150, 150), -1)
+    return out
+
+
+@pytest.mark.parametrize("order", [2, 3, 4])
+def test_n_fold_pattern_gives_its_order_and_centre(order: int) -> None:
+    centre = ((N - 1) / 2 + 2.6, (N - 1) / 2 - 1.8)  # the rotation centre is off the middle
+    est = detect_rotational_symmetry(_n_fold(order, centre))
+    assert est.order == order
+    assert est.centre_offset_px == pytest.approx((2.6, -1.8), abs=0.6)
+    turn = round(360.0 / order, 6)
+    assert est.scores_by_deg[turn] > 0.93
+    # A turn that is not a multiple of 360/order does not match.
+    assert min(est.scores_by_deg.values()) < 0.5
+
+
+def test_asymmetric_texture_has_no_symmetry() -> None:
+    rng = np.random.default_rng(7)
+    noise = cv2.resize(rng.random((12, 12)) * 255, (N, N), interpolation=cv2.INTER_CUBIC)
+    est = detect_rotational_symmetry(_to_rgb(noise))
+    assert est.order == 1
+    assert est.centre_offset_px == (0.0, 0.0)
+
+
+def test_mug_handle_breaks_the_symmetry_of_its_rim() -> None:
+    assert detect_rotational_symmetry(_mug(handle=False)).order == CONTINUOUS_SYMMETRY
+    assert detect_rotational_symmetry(_mug(handle=True)).order == 1
+
+
+def test_symmetry_config_rejects_bad_values() -> None:
+    with pytest.raises(ConfigError, match="max_order"):
+        SymmetryConfig(max_order=1)
+    with pytest.raises(ConfigError, match="disc_fraction"):
+        SymmetryConfig(disc_fraction=0.45, search_fraction=0.1)
+    with pytest.raises(ConfigError, match="square"):
+        detect_rotational_symmetry(np.zeros((20, 30, 3), dtype=np.uint8))
+
+
+def _scene(rgb_gray_pattern: NDArray[np.uint8]) -> tuple[Image, CameraIntrinsics, Pose]:
+    """A camera straight down at 0.3 m over a table showing the pattern at the image centre."""
+    intr = CameraIntrinsics.from_fovy(640, 400, 55.0)
+    rng = np.random.default_rng(5)
+    table = cv2.resize(rng.random((40, 64)) * 60 + 100, (640, 400), interpolation=cv2.INTER_CUBIC)
+    frame = _to_rgb(table)
+    big = cv2.resize(rgb_gray_pattern, (200, 200), interpolation=cv2.INTER_CUBIC)
+    r, _ = _polar((99.5, 99.5), 200)
+    inside = r < 95
+    cy, cx = round(intr.cy_px) - 100, round(intr.cx_px) - 100
+    window = frame[cy : cy + 200, cx : cx + 200]
+    window[inside] = big[inside]
+    cam = Pose.from_rotation(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.3]))
+    return Image(rgb=frame, intrinsics=intr, table_T_camera=cam, robot_time_s=0.0), intr, cam
+
+
+def _rotated_view(image: Image, angle_deg: float) -> Image:
+    intr = image.intrinsics
+    # The object turns by angle_deg in the image, from +u towards +v, about the centre.
+    rot = cv2.getRotationMatrix2D((intr.cx_px, intr.cy_px), -angle_deg, 1.0)
+    moved = cv2.warpAffine(image.rgb, rot, (640, 400), flags=cv2.INTER_LINEAR)
+    return dataclasses.replace(image, rgb=np.asarray(moved, dtype=np.uint8))
+
+
+def test_localizer_reports_yaw_modulo_the_templates_symmetry() -> None:
+    image, _, _ = _scene(_n_fold(4, ((N - 1) / 2, (N - 1) / 2)))
+    crop = make_registration_crop(image, table_z_m=0.0)
+    assert detect_rotational_symmetry(crop.rgb).order == 4
+    cfg = RegistrationConfig(suppress_static=False)
+    view = _rotated_view(image, 130.0)
+    blind = Localizer(cfg).locate(view, [crop])
+    sym = Localizer(cfg).locate(view, [dataclasses.replace(crop, rotational_symmetry=4)])
+    th0 = math.atan2(*registered_frame(crop).rotation[1::-1, 0])
+    # Symmetry-blind: one of the four equally good turns; with the symmetry: the one nearest
+    # the camera's x axis, equal to the truth modulo 90 degrees.
+    assert blind.symmetry_order == 1 and blind.theta_rad is not None
+    assert sym.symmetry_order == 4 and sym.yaw_defined and sym.theta_rad is not None
+    assert abs(math.degrees(sym.rotation_rad)) <= 45.0 + 1e-6
+    truth = th0 - math.radians(130.0)
+    err_mod = math.degrees(abs(math.remainder(sym.theta_rad - truth, math.pi / 2)))
+    assert err_mod < 1.0
+    assert math.remainder(sym.raw_theta_rad - blind.raw_theta_rad, 2 * math.pi) == pytest.approx(
+        0.0, abs=1e-9
+    )
+    assert (sym.x_m, sym.y_m) == pytest.approx((blind.x_m, blind.y_m), abs=1e-4)
+
+
+def test_continuous_symmetry_leaves_yaw_undefined() -> None:
+    image, _, _ = _scene(_mug(handle=False))
+    crop = make_registration_crop(image, table_z_m=0.0)
+    crop = dataclasses.replace(crop, rotational_symmetry=CONTINUOUS_SYMMETRY)
+    reg = Localizer(RegistrationConfig(suppress_static=False)).locate(
+        _rotated_view(image, 70.0), [crop]
+    )
+    assert reg.theta_rad is None and not reg.yaw_defined
+    assert reg.rotation_rad == 0.0
+    with pytest.raises(LocalizationError, match="yaw is undefined"):
+        reg.table_T_object()
+    pose = reg.table_T_object(yaw_if_undefined_rad=reg.camera_yaw_rad)
+    assert pose.position_m[:2] == pytest.approx([0.0, 0.0], abs=1e-3)
+
+
+def test_centring_steps_onto_the_rotation_centre() -> None:
+    """A camera that can move: each crop is the pattern seen from (x, y), 1 mm per pixel."""
+    true_centre_m = (0.0032, -0.0021)
+    m_per_px = 0.001
+    cam_rot = np.diag([1.0, -1.0, -1.0])  # image +u = table +x, image +v = table -y
+
+    def crop_at(x_m: float, y_m: float) -> object:
+        du = (true_centre_m[0] - x_m) / m_per_px
+        dv = -(true_centre_m[1] - y_m) / m_per_px
+        rgb = _n_fold(3, ((N - 1) / 2 + du, (N - 1) / 2 + dv))
+        from moc.model import RegistrationCrop
+
+        return RegistrationCrop(
+            rgb=rgb,
+            height_m=0.3,
+            table_T_camera=Pose.from_rotation(cam_rot, np.array([x_m, y_m, 0.3])),
+            m_per_px=m_per_px,
+        )
+
+    x, y, order = centre_on_symmetry(crop_at(0.0, 0.0), crop_at, x_m=0.0, y_m=0.0)  # type: ignore[arg-type]
+    assert order == 3
+    assert (x, y) == pytest.approx(true_centre_m, abs=0.0007)
+    rng = np.random.default_rng(1)
+    noise = _to_rgb(cv2.resize(rng.random((12, 12)) * 255, (N, N)))
+    plain = dataclasses.replace(crop_at(0.0, 0.0), rgb=noise)  # type: ignore[type-var]
+    assert centre_on_symmetry(plain, crop_at, x_m=0.01, y_m=0.02) == (0.01, 0.02, 1)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("angle_deg", [40.0, 130.0, -150.0])
+def test_near_symmetric_view_keeps_its_true_turn(angle_deg: float) -> None:
+    """A ring with a small handle: the turn comes from the handle, not from the ring."""
+    image, _, _ = _scene(_mug(handle=True))
+    crop = make_registration_crop(image, table_z_m=0.0)
+    assert crop.rotational_symmetry == 1
+    reg = Localizer(RegistrationConfig(suppress_static=False)).locate(
+        _rotated_view(image, angle_deg), [crop]
+    )
+    err = math.remainder(reg.rotation_rad - math.radians(angle_deg), 2 * math.pi)
+    assert abs(math.degrees(err)) < 1.5
