@@ -151,6 +151,17 @@ def accumulate_heightmap(
     )
 
 
+def _grid(
+    heightmap: HeightMap | DepthData, fine: bool
+) -> tuple[NDArray[np.float32], float, tuple[float, float]]:
+    """(grid (H, W) m, cell side m, origin xy m) of the coarse or, with fine, the 1 mm map."""
+    if not fine:
+        return heightmap.heightmap_m, heightmap.cell_m, heightmap.origin_xy_m
+    if not isinstance(heightmap, HeightMap):
+        raise ConfigError("fine=True needs a HeightMap (DepthData has no fine map)")
+    return heightmap.fine_heightmap_m, heightmap.fine_cell_m, heightmap.fine_origin_xy_m
+
+
 def heightmap_to_points(
     heightmap: HeightMap | DepthData, *, fine: bool = False
 ) -> NDArray[np.float32]:
@@ -158,16 +169,7 @@ def heightmap_to_points(
 
     fine=True uses a HeightMap's fine map instead of the coarse one.
     """
-    if fine:
-        if not isinstance(heightmap, HeightMap):
-            raise ConfigError("fine=True needs a HeightMap (DepthData has no fine map)")
-        grid, cell, origin = (
-            heightmap.fine_heightmap_m,
-            heightmap.fine_cell_m,
-            heightmap.fine_origin_xy_m,
-        )
-    else:
-        grid, cell, origin = heightmap.heightmap_m, heightmap.cell_m, heightmap.origin_xy_m
+    grid, cell, origin = _grid(heightmap, fine)
     rows, cols = np.nonzero(np.isfinite(grid))
     return np.stack(
         [origin[0] + cols * cell, origin[1] + rows * cell, grid[rows, cols]], axis=1
@@ -182,14 +184,7 @@ def footprint_centre_xy_m(
     fine=True (default) uses the fine map: a 1 mm grid places the footprint to a fraction
     of a millimetre. Raises NoObjectError when no cell is that high.
     """
-    if fine:
-        grid, cell, origin = (
-            heightmap.fine_heightmap_m,
-            heightmap.fine_cell_m,
-            heightmap.fine_origin_xy_m,
-        )
-    else:
-        grid, cell, origin = heightmap.heightmap_m, heightmap.cell_m, heightmap.origin_xy_m
+    grid, cell, origin = _grid(heightmap, fine)
     with np.errstate(invalid="ignore"):
         rows, cols = np.nonzero(grid >= min_height_m)
     if len(rows) == 0:
