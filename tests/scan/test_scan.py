@@ -152,6 +152,13 @@ def test_basic_scan_times_and_written_model(
     assert back.detector.arrays["vectors"].shape[0] == 144
     assert {p.phase for p in back.metadata.phases} == set(phases)
     assert back.metadata.robot_time_s == pytest.approx(result.data.robot_time_s)
+    # The model says how the robot was calibrated: measured in this scan, IR xy offset too
+    # (the simulated sensor sits where Baxter's description says, so the offset is ~0).
+    calibration = back.metadata.attributes["calibration"]
+    assert isinstance(calibration, dict) and calibration["measured_in_this_scan"] is True
+    xy_offset = calibration["range_xy_offset_m"]
+    assert isinstance(xy_offset, list) and len(xy_offset) == 2
+    assert max(abs(float(v)) for v in xy_offset) < 0.0015
 
 
 @pytest.mark.slow

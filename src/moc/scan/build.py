@@ -100,6 +100,9 @@ def build_model(
             "table_z_m": cal.table_z_m,
             "table_z_camera_m": cal.table_z_camera_m,
             "range_offset_m": cal.range_offset_m,
+            "range_xy_offset_m": (
+                None if cal.range_xy_offset_m is None else [float(v) for v in cal.range_xy_offset_m]
+            ),
             "fx_px": cal.fx_px,
             "created": cal.created,
             "measured_in_this_scan": data.calibrated_now,
