@@ -12,8 +12,8 @@ the simulator's ground truth of the registered frame's motion (never used by the
 Baselines in the same run, on the same images:
 - single-shot: the estimate after the first view, without servoing;
 - reference search: the reference's 37 rotations × 3 scales (step 1.02), integer peaks,
-  run on the final servo view; plus ablations on that view (no near-tie re-ranking by
-  wedges, no sub-pixel refinement, 72 coarse rotations, square support).
+  run on the final servo view; plus ablations on that view (no near-tie re-ranking, the
+  previous re-ranking by worst wedge within 0.03, no sub-pixel refinement, 72 coarse rotations, square support).
 
 Symmetry: the robot decides each object's rotational symmetry from its own templates at
 capture time (moc.perception.registration.detect_rotational_symmetry; the crops are centred
@@ -67,6 +67,7 @@ MARGIN_M = 0.03  # placements stay this far inside WORKSPACE
 ABLATIONS: dict[str, RegistrationConfig] = {
     "ours": RegistrationConfig(),
     "no_tie_break": RegistrationConfig(tie_margin=0.0),
+    "tie_wedge_0.03": RegistrationConfig(tie_criterion="wedge", tie_margin=0.03),
     "no_subpixel": RegistrationConfig(subpixel=False),
     "coarse_72": RegistrationConfig(coarse_rotations=72),
     "square_support": RegistrationConfig(support="square"),

@@ -123,7 +123,9 @@ def test_localizer_reports_yaw_modulo_the_templates_symmetry() -> None:
     image, _, _ = _scene(_n_fold(4, ((N - 1) / 2, (N - 1) / 2)))
     crop = make_registration_crop(image, table_z_m=0.0)
     assert detect_rotational_symmetry(crop.rgb).order == 4
-    cfg = RegistrationConfig(suppress_static=False)
+    # No tie-break: it runs only for asymmetric templates, and would refine the blind match
+    # on colour, so the two results would no longer be the same match.
+    cfg = RegistrationConfig(suppress_static=False, tie_margin=0.0)
     view = _rotated_view(image, 130.0)
     blind = Localizer(cfg).locate(view, [crop])
     sym = Localizer(cfg).locate(view, [dataclasses.replace(crop, rotational_symmetry=4)])
@@ -196,3 +198,94 @@ def test_near_symmetric_view_keeps_its_true_turn(angle_deg: float) -> None:
     )
     err = math.remainder(reg.rotation_rad - math.radians(angle_deg), 2 * math.pi)
     assert abs(math.degrees(err)) < 1.5
+
+
+def _grey_table(seed: int, side: int = N) -> NDArray[np.float64]:
+    """A grey table texture (no chroma), smooth random blobs between 100 and 160."""
+    rng = np.random.default_rng(seed)
+    return np.asarray(
+        cv2.resize(rng.random((14, 14)) * 60 + 100, (side, side), interpolation=cv2.INTER_CUBIC)
+    )
+
+
+def _on_table(
+    shapes: list[tuple[str, tuple[int, int], int, tuple[int, int, int]]],
+) -> NDArray[np.uint8]:
+    """Coloured shapes (kind 'disc' or 'square', centre, radius, RGB) on the grey table."""
+    out = np.ascontiguousarray(_to_rgb(_grey_table(11)))
+    for kind, centre, radius, colour in shapes:
+        if kind == "disc":
+            cv2.circle(out, centre, radius, colour, -1, lineType=cv2.LINE_AA)
+        else:
+            x, y = centre
+            cv2.rectangle(out, (x - radius, y - radius), (x + radius, y + radius), colour, -1)
+    return out
+
+
+def test_small_object_on_textured_table_is_symmetric_once_the_table_is_flattened() -> None:
+    """A small plain cap: the table's texture, which does not turn with it, hides its
+    symmetry unless the table's (grey) pixels are flattened first."""
+    cap = _on_table([("disc", (50, 50), 9, (60, 40, 160))])
+    assert detect_rotational_symmetry(cap).order == CONTINUOUS_SYMMETRY
+    assert detect_rotational_symmetry(cap, SymmetryConfig(flatten_table=False)).order == 1
+    # A coloured notch on the cap's rim still breaks the symmetry.
+    notched = _on_table(
+        [("disc", (50, 50), 9, (60, 40, 160)), ("square", (58, 50), 3, (230, 200, 40))]
+    )
+    assert detect_rotational_symmetry(notched).order == 1
+
+
+def test_coloured_border_is_not_taken_for_the_table() -> None:
+    """An object that fills the template (its border is not grey table) is compared whole:
+    flattening changes nothing."""
+    r, th = _polar(((N - 1) / 2, (N - 1) / 2))
+    swirl = 128 + 50 * np.cos(th + 0.1 * r)  # asymmetric, fills the template
+    rgb = np.dstack([swirl, 0.5 * swirl + 60, np.full_like(swirl, 40.0)]).astype(np.uint8)
+    on = detect_rotational_symmetry(rgb)
+    off = detect_rotational_symmetry(rgb, SymmetryConfig(flatten_table=False))
+    assert on.order == off.order == 1
+    assert on.scores_by_deg == off.scores_by_deg
+
+
+def _two_tone_bar() -> NDArray[np.uint8]:
+    """A bar whose halves have the same grey level but different colours: its grey image
+    is 180-degree symmetric, its colour image is not (on a plain grey ground, so nothing
+    else tells the two turns apart)."""
+    out = np.ascontiguousarray(_to_rgb(np.full((N, N), 90.0)))
+    cv2.rectangle(out, (22, 36), (49, 63), (200, 100, 100), -1)  # grey ~130
+    cv2.rectangle(out, (50, 36), (77, 63), (80, 160, 110), -1)  # grey ~130
+    return out
+
+
+@pytest.mark.parametrize("angle_deg", [40.0, 130.0, -150.0, -60.0])
+def test_colour_breaks_a_grey_near_tie_between_opposite_turns(angle_deg: float) -> None:
+    image, _, _ = _scene(_two_tone_bar())
+    crop = make_registration_crop(image, table_z_m=0.0)
+    # Only the bar turns; the table around it stays (it would otherwise tell the turn).
+    turn = cv2.getRotationMatrix2D(((N - 1) / 2, (N - 1) / 2), -angle_deg, 1.0)
+    bar = cv2.warpAffine(_two_tone_bar(), turn, (N, N), borderValue=(90, 90, 90))
+    view, _, _ = _scene(np.asarray(bar, dtype=np.uint8))
+    cfg = RegistrationConfig(suppress_static=False, tie_criterion="colour")
+    reg = Localizer(cfg).locate(view, [crop])
+    err = math.remainder(reg.rotation_rad - math.radians(angle_deg), 2 * math.pi)
+    assert abs(math.degrees(err)) < 1.5
+    # Grey alone cannot tell the two turns apart: the blind match scores the same, and the
+    # reported score stays the grey one.
+    blind = Localizer(dataclasses.replace(cfg, tie_margin=0.0)).locate(view, [crop])
+    assert abs(blind.score - reg.score) < 0.01
+    # The full colour refinement agrees with the cheap one.
+    full = Localizer(dataclasses.replace(cfg, colour_full_refine=True)).locate(view, [crop])
+    assert (
+        math.degrees(abs(math.remainder(full.rotation_rad - reg.rotation_rad, 2 * math.pi))) < 1.0
+    )
+
+
+def test_tie_and_table_settings_are_checked() -> None:
+    with pytest.raises(ConfigError, match="valid: wedge, colour"):
+        RegistrationConfig(tie_criterion="hue")
+    with pytest.raises(ConfigError, match="colour_turn_steps"):
+        RegistrationConfig(colour_turn_steps=0)
+    with pytest.raises(ConfigError, match="colour_chroma_weight"):
+        RegistrationConfig(colour_chroma_weight=0.0)
+    with pytest.raises(ConfigError, match="table_chroma_tol"):
+        SymmetryConfig(table_chroma_tol=0.0)

@@ -32,7 +32,11 @@ over the whole image, the best few candidates refined in rotation (a shrinking b
 scale (3 scales, step 1.02) at full resolution in a small window, then a parabolic sub-pixel
 fit of the correlation peak in x, y and rotation. When turns more than 10° apart score
 within tie_margin of each other (a near-symmetric view, whose whole-disc NCC hardly sees
-the detail that tells them apart), they are re-ranked by their worst wedge's NCC.
+the detail that tells them apart, or one whose shading, which stays with the light while
+the object turns, favours a wrong turn), they are refined again and re-ranked on a colour
+image: high-passed lightness (no smooth shading) plus weighted Lab chroma (the table is
+nearly grey, so chroma is the object's own); tie_criterion="wedge" re-ranks them by their
+worst wedge's grey NCC instead.
 
 Symmetry
 --------
@@ -41,8 +45,10 @@ face) gives a yaw only modulo its symmetry. `detect_rotational_symmetry` decides
 the template alone at scan time: the template, rotated about a common centre, is compared
 with itself (NCC in each of 24 wedges of its disc, the worst wedge counting, so a small
 handle is not outvoted by a large symmetric rim); order n if it matches at every multiple
-of 360/n degrees, continuous if it matches at every sampled rotation. The scan then centres
-the camera on that rotation centre, so the registered frame's origin sits on the symmetry
+of 360/n degrees, continuous if it matches at every sampled rotation. The table's texture
+does not turn with the object, so a template mostly of table (a small cap) that looks
+asymmetric is tested again with its table-coloured pixels flattened to one grey. The scan
+then centres the camera on that rotation centre, so the registered frame's origin sits on the symmetry
 axis, and stores the order in the crop (RegistrationCrop.rotational_symmetry). `locate`
 reports yaw modulo 360/n (the representative nearest the current camera's x axis) and, for
 continuous symmetry, no yaw at all (Registration.theta_rad is None).
@@ -50,6 +56,7 @@ continuous symmetry, no yaw at all (Registration.theta_rad is None).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -74,6 +81,10 @@ SEARCH_MODES: tuple[str, ...] = ("coarse_to_fine", "exhaustive")
 # inscribed circle (more of the template counts, ~3x slower), "square" cuts the template
 # to the square inside that circle.
 SUPPORT_MODES: tuple[str, ...] = ("circle", "square")
+# How near-ties between turns are re-ranked: "wedge" by the worst wedge's grey NCC,
+# "colour" by the whole disc's NCC on a shading-insensitive colour image (high-passed
+# lightness plus weighted Lab chroma, see _prepare_colour).
+TIE_CRITERIA: tuple[str, ...] = ("wedge", "colour")
 
 
 def _check_positive(value: float, name: str) -> None:
@@ -199,13 +210,25 @@ class RegistrationConfig:
     # Blur (sigma, template pixels) applied to both images before matching.
     blur_sigma_px: float = 0.7
     # Near-ties between turns (asymmetric templates only): candidates whose score is within
-    # tie_margin of the best, at least tie_min_turn_deg away, are re-ranked by their worst
-    # wedge's NCC (tie_wedges wedges); up to tie_candidates coarse turns are refined for it.
-    # tie_margin = 0 turns this off.
-    tie_margin: float = 0.03
+    # tie_margin of the best, at least tie_min_turn_deg away, are re-ranked by tie_criterion
+    # (TIE_CRITERIA; "wedge" uses tie_wedges wedges); up to tie_candidates coarse turns are
+    # refined for it. tie_margin = 0 turns this off.
+    tie_margin: float = 0.08
     tie_candidates: int = 8
     tie_min_turn_deg: float = 10.0
     tie_wedges: int = 24
+    tie_criterion: str = "colour"
+    # The colour image of the "colour" criterion: lightness minus its Gaussian blur of this
+    # sigma (template pixels; removes the smooth shading that moves with the light, not
+    # with the object) and the Lab chroma channels times colour_chroma_weight (the table is
+    # nearly grey, so chroma is the object's own).
+    colour_highpass_sigma_px: float = 3.0
+    colour_chroma_weight: float = 3.0
+    # Each near-tie turn is refined on the colour image over ±colour_turn_steps steps of
+    # fine_rotation_step_deg at its grey scale (colour_full_refine: the whole _refine,
+    # ~2x slower for the same result on the benchmark's final views).
+    colour_turn_steps: int = 2
+    colour_full_refine: bool = False
 
     def __post_init__(self) -> None:
         if self.coarse_rotations < 1:
@@ -238,6 +261,14 @@ class RegistrationConfig:
             raise ConfigError(f"tie_margin must be in [0, 1], got {self.tie_margin}")
         if self.tie_candidates < 1 or self.tie_wedges < 1:
             raise ConfigError("tie_candidates and tie_wedges must be >= 1")
+        if self.colour_turn_steps < 1:
+            raise ConfigError(f"colour_turn_steps must be >= 1, got {self.colour_turn_steps}")
+        if self.tie_criterion not in TIE_CRITERIA:
+            raise ConfigError(
+                f"unknown tie_criterion {self.tie_criterion!r}; valid: {', '.join(TIE_CRITERIA)}"
+            )
+        for name in ("colour_highpass_sigma_px", "colour_chroma_weight"):
+            _check_positive(getattr(self, name), name)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -307,6 +338,17 @@ def _prepare(rgb: NDArray[np.uint8], channels: str, blur_sigma_px: float) -> NDA
     if blur_sigma_px > 0:
         work = np.asarray(cv2.GaussianBlur(work, (0, 0), blur_sigma_px), dtype=np.float32)
     return np.asarray(work, dtype=np.float32)
+
+
+def _prepare_colour(rgb: NDArray[np.uint8], cfg: RegistrationConfig) -> NDArray[np.float32]:
+    """(H, W, 3) image for the colour tie-break: high-passed L, weighted a and b (Lab)."""
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+    if cfg.blur_sigma_px > 0:
+        lab = np.asarray(cv2.GaussianBlur(lab, (0, 0), cfg.blur_sigma_px), dtype=np.float32)
+    light = lab[..., 0]
+    lab[..., 0] = light - cv2.GaussianBlur(light, (0, 0), cfg.colour_highpass_sigma_px)
+    lab[..., 1:] *= cfg.colour_chroma_weight
+    return np.ascontiguousarray(lab, dtype=np.float32)
 
 
 def _support_side(side_px: int, scale: float, support: str) -> int:
@@ -516,10 +558,14 @@ class Localizer:
         template: NDArray[np.float32],
         refined: list[_Candidate],
         best: _Candidate,
+        colour_rgb: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None,
     ) -> _Candidate:
         """Among refined candidates scoring within tie_margin of the best at other turns,
-        the one whose worst wedge matches best (see _wedge_score): the whole-disc NCC of a
-        near-symmetric view hardly sees the detail that tells its turns apart."""
+        the one whose worst wedge matches best (see _wedge_score) or, given colour_rgb (the
+        working image's and the template's RGB), the one that matches best on the
+        _prepare_colour images after refining it there: the whole-disc grey NCC of a near-symmetric view hardly sees the
+        detail that tells its turns apart, and the shading, which follows the light and not
+        the object, can favour a wrong turn."""
         cfg = self.config
         rivals = [
             cand
@@ -531,6 +577,17 @@ class Localizer:
         ]
         if not rivals:
             return best
+        if colour_rgb is not None:
+            img_c = _prepare_colour(colour_rgb[0], cfg)
+            tpl_c = _prepare_colour(colour_rgb[1], cfg)
+            # Each turn is refined again on the colour image: the grey optimum of a wrong
+            # turn's neighbourhood may sit degrees away from where the colour agrees best.
+            refine = self._refine if cfg.colour_full_refine else self._refine_turn
+            again = [refine(img_c, tpl_c, cand)[0] for cand in [best, *rivals]]
+            pick = max(again, key=lambda cand: cand.score)
+            # Keep the grey score (what min_score is set against) at the chosen pose.
+            grey = self._score_at(image, template, pick, pick.angle_rad, pick.scale)[0]
+            return dataclasses.replace(pick, score=grey)
         scored = [(self._wedge_score(image, template, cand), cand) for cand in [best, *rivals]]
         return max(scored, key=lambda item: item[0])[1]
 
@@ -686,6 +743,32 @@ class Localizer:
         )
         return refined, score
 
+    def _refine_turn(
+        self, image: NDArray[np.float32], template: NDArray[np.float32], cand: _Candidate
+    ) -> tuple[_Candidate, float]:
+        """A cheaper _refine: rotations cand ± k fine steps (k <= colour_turn_steps) at
+        cand's scale, then the parabolic sub-step angle and sub-pixel peak."""
+        cfg = self.config
+        step = math.radians(cfg.fine_rotation_step_deg)
+        ks = range(-cfg.colour_turn_steps, cfg.colour_turn_steps + 1)
+        results = [
+            self._score_at(image, template, cand, cand.angle_rad + k * step, cand.scale) for k in ks
+        ]
+        i = max(range(len(results)), key=lambda j: results[j][0])
+        score, x, y, res, (ix, iy), _ = results[i]
+        angle = cand.angle_rad + (i - cfg.colour_turn_steps) * step
+        if cfg.subpixel and 0 < i < len(results) - 1:
+            angle += step * _parabola_offset(results[i - 1][0], score, results[i + 1][0])
+        if cfg.subpixel and 0 < ix < res.shape[1] - 1:
+            x += _parabola_offset(
+                float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1])
+            )
+        if cfg.subpixel and 0 < iy < res.shape[0] - 1:
+            y += _parabola_offset(
+                float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix])
+            )
+        return _Candidate(score=score, x_px=x, y_px=y, angle_rad=angle, scale=cand.scale), score
+
     def locate(
         self,
         image: Image,
@@ -724,7 +807,10 @@ class Localizer:
             refined = [self._refine(work, tpl, cand)[0] for cand in self._coarse(work, tpl)]
             best = max(refined, key=lambda cand: cand.score)
             if cfg.tie_margin > 0 and crop.rotational_symmetry == 1:
-                best = self._break_tie(work, tpl, refined, best)
+                colour_rgb = None
+                if cfg.tie_criterion == "colour":
+                    colour_rgb = (np.asarray(work_rgb, dtype=np.uint8), crop.rgb)
+                best = self._break_tie(work, tpl, refined, best, colour_rgb)
         assert best is not None
         if best.score < threshold:
             raise LocalizationError(
@@ -780,6 +866,17 @@ class SymmetryConfig:
     disc_fraction: float = 0.4
     search_fraction: float = 0.1
     blur_sigma_px: float = 1.0
+    # Table texture does not turn with the object (a small object on a textured table looks
+    # asymmetric), so a template found asymmetric is checked again with the pixels of the
+    # table's colour flattened to one grey (only when the table fills most of it). The
+    # table is taken to be the colour of the template's border ring when that is nearly
+    # neutral (Lab chroma within table_max_chroma of grey); a pixel is table when its
+    # chroma is within table_chroma_tol of the table's and its lightness inside the
+    # border's range (widened by table_light_margin). flatten_table = False turns this off.
+    flatten_table: bool = True
+    table_max_chroma: float = 10.0
+    table_chroma_tol: float = 6.0
+    table_light_margin: float = 25.0
 
     def __post_init__(self) -> None:
         if not -1.0 <= self.min_score <= 1.0:
@@ -799,6 +896,10 @@ class SymmetryConfig:
         if self.disc_fraction + self.search_fraction > 0.5:
             raise ConfigError("disc_fraction + search_fraction must be <= 0.5")
         _check_positive(self.blur_sigma_px, "blur_sigma_px")
+        for name in ("table_max_chroma", "table_chroma_tol"):
+            _check_positive(getattr(self, name), name)
+        if self.table_light_margin < 0:
+            raise ConfigError(f"table_light_margin must be >= 0, got {self.table_light_margin}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -872,6 +973,56 @@ def _disc_mask(side: int) -> NDArray[np.uint8]:
     return mask
 
 
+_MIN_TABLE_FRACTION = 0.6  # of the compared disc, for flatten_table to apply
+_SPECK_PX = 12  # smaller non-table blobs are table texture that missed the colour test
+_BORDER_PX = 4  # width of the template's border ring that samples the table's colour
+
+
+def _flatten_table(
+    rgb: NDArray[np.uint8], gray: NDArray[np.float32], cfg: SymmetryConfig
+) -> NDArray[np.float32]:
+    """gray with the table's pixels (see SymmetryConfig.flatten_table) set to their mean;
+    gray unchanged when the border is not a grey table or too little of either is left."""
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+    lab = np.asarray(cv2.GaussianBlur(lab, (0, 0), cfg.blur_sigma_px), dtype=np.float32)
+    n = lab.shape[0]
+    ring = np.ones((n, n), dtype=bool)
+    ring[_BORDER_PX:-_BORDER_PX, _BORDER_PX:-_BORDER_PX] = False
+    # OpenCV's 8-bit Lab stores a and b offset by 128 (grey).
+    a0, b0 = float(np.median(lab[..., 1][ring])), float(np.median(lab[..., 2][ring]))
+    if math.hypot(a0 - 128.0, b0 - 128.0) > cfg.table_max_chroma:
+        return gray
+    near = np.hypot(lab[..., 1][ring] - a0, lab[..., 2][ring] - b0) < cfg.table_chroma_tol
+    if np.count_nonzero(near) < 0.5 * np.count_nonzero(ring):
+        return gray  # the border is mostly something else, so its colour is not the table's
+    light_ring = lab[..., 0][ring][near]
+    lo = float(np.percentile(light_ring, 2)) - cfg.table_light_margin
+    hi = float(np.percentile(light_ring, 98)) + cfg.table_light_margin
+    table = (np.hypot(lab[..., 1] - a0, lab[..., 2] - b0) < cfg.table_chroma_tol) & (
+        (lab[..., 0] >= lo) & (lab[..., 0] <= hi)
+    )
+    # Drop specks of table texture that fall outside the colour test (components under
+    # _SPECK_PX pixels). The object is not grown: a rim of textured table around it would
+    # be as asymmetric as the table itself.
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (~table).astype(np.uint8), connectivity=8
+    )
+    big = np.zeros(count, dtype=bool)
+    big[1:] = np.asarray(stats)[1:, cv2.CC_STAT_AREA] >= _SPECK_PX
+    table = ~big[np.asarray(labels)]
+    c0 = (n - 1) / 2.0
+    yy, xx = np.mgrid[0:n, 0:n]
+    disc = np.hypot(yy - c0, xx - c0) <= cfg.disc_fraction * n
+    frac_table = np.count_nonzero(table & disc) / np.count_nonzero(disc)
+    # Only where the table fills most of the disc can its texture outweigh the object; a
+    # large object keeps its own table-coloured details (a handle's hole, a grey label).
+    if not _MIN_TABLE_FRACTION <= frac_table <= 0.99:
+        return gray
+    out = gray.copy()
+    out[table] = float(gray[table].mean())
+    return out
+
+
 def detect_rotational_symmetry(
     rgb: NDArray[np.uint8], config: SymmetryConfig | None = None
 ) -> SymmetryEstimate:
@@ -881,12 +1032,25 @@ def detect_rotational_symmetry(
     a rotation centre off the template centre is found (rotating about the centre o when
     the pattern is symmetric about c shows up as a shift (I - R)(c - o)); pass 2 checks the
     orders again rotating about that one centre, so every turn must agree on it, and
-    scores each turn by its worst wedge of the disc (see _sector_match).
+    scores each turn by its worst wedge of the disc (see _sector_match). A template found
+    asymmetric is checked once more with the table flattened (SymmetryConfig.flatten_table).
     """
     cfg = config or SymmetryConfig()
     if rgb.ndim != 3 or rgb.shape[0] != rgb.shape[1] or rgb.shape[0] < 16:
         raise ConfigError(f"need a square (N, N, 3) template with N >= 16, got {rgb.shape}")
     gray = _prepare(np.asarray(rgb, dtype=np.uint8), "gray", cfg.blur_sigma_px)
+    estimate = _symmetry_of(gray, cfg)
+    if estimate.order == 1 and cfg.flatten_table:
+        flat = _flatten_table(np.asarray(rgb, dtype=np.uint8), gray, cfg)
+        if flat is not gray:
+            again = _symmetry_of(flat, cfg)
+            if again.order != 1:
+                return again
+    return estimate
+
+
+def _symmetry_of(gray: NDArray[np.float32], cfg: SymmetryConfig) -> SymmetryEstimate:
+    """detect_rotational_symmetry on a prepared (N, N) grey template."""
     n = gray.shape[0]
     c0 = (n - 1) / 2.0
     order_angles = {
