@@ -7,9 +7,14 @@ come from other positions (within 10 cm), any yaw, heights 0.35-0.45 m, changed 
 the object moved to a new pose on the table. Crops are rendered by moc.sim.views: the wrist
 camera model placed directly (no arm motion simulated), boxes from the projected ground-truth
 bounding box (or the proposal pipeline with --crop proposal). The detector's settings are
-chosen on a separate dev split of held-out views, then scored once on the test split.
+chosen on a separate dev split of held-out views (6 per object), then scored once on the
+test split. A held-out view whose object box is cut by the frame border gets the robot's
+second look (moc.tasks.scene): one more view centred over that box, counted in the output.
 
     MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/detection.py [--quick]
+
+--save-cache DIR also writes every view's frame around the object (first 100 objects), so
+descriptor changes can be tried offline without rendering again.
 """
 
 from __future__ import annotations
@@ -70,12 +75,7 @@ def scene_query(cell: Any, inst: str, pose: Any, frame: Any) -> tuple[Any, str, 
     rgb = frame.image
     boxes = propose_objects(rgb)
     inner = [b for b in boxes if not border_sides(b, rgb.shape[:2])]
-    ez = cell.object_spec(inst).extents_m[2]
-    centre_table = cell.object_pose(inst).matrix() @ np.array([0.0, 0.0, ez / 2.0, 1.0])
-    centre_camera = pose.inverse().matrix() @ centre_table
-    k = views.workcell_intrinsics(cell)
-    u = k.fx_px * centre_camera[0] / centre_camera[2] + k.cx_px
-    v = k.fy_px * centre_camera[1] / centre_camera[2] + k.cy_px
+    u, v = _projected_centre(cell, inst, pose)
 
     def covers(b: Any) -> bool:
         return bool(b.x_px <= u < b.x_px + b.width_px and b.y_px <= v < b.y_px + b.height_px)
@@ -93,12 +93,75 @@ def scene_query(cell: Any, inst: str, pose: Any, frame: Any) -> tuple[Any, str, 
     return view, "proposed", spurious
 
 
-def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, Any]:
-    """Render and describe one object's training, dev and test views (in a worker)."""
+def second_look_pose(cell: Any, inst: str, pose: Any, frame: Any) -> Any:
+    """The camera pose of the robot's second look at a border-cut object, or None.
+
+    As moc.tasks.scene: the box covering the object's projected centre touches the border,
+    so the camera moves over the table point under that box's centre (same height and yaw).
+    """
+    from moc.perception.proposals import border_sides, propose_objects
+    from moc.perception.registration import pixel_ray_table
     from moc.sim import views
 
-    index, name, n_positions, n_dev, n_test, seed, keep_crops = task
+    rgb = frame.image
+    u, v = _projected_centre(cell, inst, pose)
+    cut = sorted(
+        (
+            b
+            for b in propose_objects(rgb)
+            if border_sides(b, rgb.shape[:2])
+            and b.x_px <= u < b.x_px + b.width_px
+            and b.y_px <= v < b.y_px + b.height_px
+        ),
+        key=lambda b: b.width_px * b.height_px,
+    )
+    if not cut:
+        return None
+    box = cut[0]
+    k = views.workcell_intrinsics(cell)
+    point = pixel_ray_table(
+        pose, k, box.x_px + box.width_px / 2.0, box.y_px + box.height_px / 2.0, 0.0
+    )
+    position = np.array([point[0], point[1], pose.position_m[2]])
+    return type(pose).from_rotation(pose.rotation, position)
+
+
+def _projected_centre(cell: Any, inst: str, pose: Any) -> tuple[float, float]:
+    """Pixel (u, v) of the object's bounding-box centre in the view from pose."""
+    from moc.sim import views
+
+    ez = cell.object_spec(inst).extents_m[2]
+    centre_table = cell.object_pose(inst).matrix() @ np.array([0.0, 0.0, ez / 2.0, 1.0])
+    centre_camera = pose.inverse().matrix() @ centre_table
+    k = views.workcell_intrinsics(cell)
+    u = k.fx_px * centre_camera[0] / centre_camera[2] + k.cx_px
+    v = k.fy_px * centre_camera[1] / centre_camera[2] + k.cy_px
+    return float(u), float(v)
+
+
+def _window(frame: Any, margin_px: int = 40, stride_px: int = 5) -> dict[str, Any]:
+    """The frame around the object's truth box (origin on the proposal cell grid), for --save-cache."""
+    rgb, tb = frame.image, frame.bbox_px
+    x0 = max(0, (tb.x_px - margin_px) // stride_px * stride_px)
+    y0 = max(0, (tb.y_px - margin_px) // stride_px * stride_px)
+    x1 = min(rgb.shape[1], tb.x_px + tb.width_px + margin_px)
+    y1 = min(rgb.shape[0], tb.y_px + tb.height_px + margin_px)
+    return {
+        "window": np.ascontiguousarray(rgb[y0:y1, x0:x1]),
+        "origin_px": (x0, y0),
+        "frame_hw": rgb.shape[:2],
+        "truth_box": (tb.x_px, tb.y_px, tb.width_px, tb.height_px),
+    }
+
+
+def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[str, Any]:
+    """Render and describe one object's training, dev and test views (in a worker)."""
+    from moc.perception.proposals import single_object
+    from moc.sim import views
+
+    index, name, n_positions, n_dev, n_test, seed, keep_crops, save_cache = task
     cell, det, crop = _STATE["cell"], _STATE["detector"], _STATE["crop"]
+    cache: dict[str, list[dict[str, Any]]] = {"train": [], "dev": [], "test": []}
     rng = np.random.default_rng([seed, index])
     t0 = time.perf_counter()
     xa, ya = float(rng.uniform(-0.04, 0.10)), float(rng.uniform(-0.25, 0.19))
@@ -112,6 +175,8 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
         "test_in_frame": [],  # per test query: the object lies wholly inside the frame
         "test_failed_in_frame": 0,
         "error_kinds": {},
+        "second_looks": {"dev": 0, "test": 0},  # queries cut by the border at first
+        "second_look_recovered": {"dev": 0, "test": 0},  # ... proposed whole at the second
     }
     try:
         parts: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
@@ -128,8 +193,27 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
 
         pos = cell.object_pose(inst).position_m
         for pose in views.scan_camera_poses((pos[0], pos[1]), rng, n_positions=n_positions):
+            # One render: the truth box kept for --save-cache, the scan's own box (as
+            # views.render_view(crop="proposal")) cropped from the same frame.
+            frame = views.render_view(cell, inst, pose, crop="truth", keep_image=True)
+            if save_cache:
+                record = _window(frame)
+                record["centre_px"] = _projected_centre(cell, inst, pose)
+                cache["train"].append(record)
             try:
-                add("train", views.render_view(cell, inst, pose, crop=crop))
+                assert frame.image is not None  # keep_image=True
+                if crop == "proposal":
+                    box = single_object(frame.image)
+                    patch = frame.image[
+                        box.y_px : box.y_px + box.height_px, box.x_px : box.x_px + box.width_px
+                    ]
+                    frame = views.ObjectView(
+                        crop=np.ascontiguousarray(patch),
+                        bbox_px=box,
+                        table_T_camera=pose,
+                        box_source="proposal",
+                    )
+                add("train", frame)
             except ProposalError as error:  # a view the scan would also skip
                 out["errors"]["train"] += 1
                 kind = f"train:{type(error).__name__}"
@@ -151,6 +235,29 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
                     cell, inst, pose, light=light, crop="truth", keep_image=True
                 )
                 query, outcome, spurious = scene_query(cell, inst, pose, frame)
+                looks = [(pose, frame, outcome)]
+                if outcome == "cut_by_border":
+                    # The robot's second look (moc.tasks.scene): re-centre over the cut box.
+                    out["second_looks"][split] += 1
+                    again = second_look_pose(cell, inst, pose, frame)
+                    if again is not None:
+                        pose = again
+                        frame = views.render_view(
+                            cell, inst, pose, light=light, crop="truth", keep_image=True
+                        )
+                        query, outcome, spurious2 = scene_query(cell, inst, pose, frame)
+                        spurious += spurious2
+                        outcome = f"second_look_{outcome}"
+                        looks.append((pose, frame, outcome))
+                        if query is not None:
+                            out["second_look_recovered"][split] += 1
+                if save_cache:
+                    for look_pose, look_frame, look_outcome in looks:
+                        record = _window(look_frame)
+                        record["centre_px"] = _projected_centre(cell, inst, look_pose)
+                        record["outcome"] = look_outcome
+                        record["second_look"] = look_frame is not looks[0][1]
+                        cache[split].append(record)
                 out["spurious"][split] += spurious
                 assert frame.image is not None  # keep_image=True
                 tb, (h_px, w_px) = frame.bbox_px, frame.image.shape[:2]
@@ -177,6 +284,11 @@ def render_object(task: tuple[int, str, int, int, int, int, bool]) -> dict[str, 
         out[f"{split}_colours"] = np.stack(hists)
     out["test_crops"] = crops
     out["seconds"] = time.perf_counter() - t0
+    if save_cache:
+        import pickle
+
+        path = Path(save_cache) / f"{index:04d}.pkl"
+        path.write_bytes(pickle.dumps({"name": name, "index": index, **cache}, protocol=5))
     return out
 
 
@@ -196,6 +308,8 @@ def build(config: Any, data: list[dict[str, Any]], views_per_object: int | None)
 
     det = Detector(config=config)
     for item in data:
+        if "train_counts" not in item:
+            continue  # every training view failed its proposal: unknown, its queries miss
         counts, cols = item["train_counts"], item["train_colours"]
         if views_per_object is not None:
             counts, cols = counts[:views_per_object], cols[:views_per_object]
@@ -234,7 +348,16 @@ def main(argv: list[str] | None = None) -> int:
         help="scan positions (x 8 gears) per object beyond the first 100",
     )
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--save-cache",
+        type=Path,
+        default=None,
+        help="also write each object's frames around its box (train/dev/test) to this "
+        "directory, for offline descriptor experiments",
+    )
     args = parser.parse_args(argv)
+    if args.save_cache is not None:
+        args.save_cache.mkdir(parents=True, exist_ok=True)
 
     from moc.perception.detector import DetectorConfig
     from moc.sim.procedural import procedural_category
@@ -242,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes = (10, 40) if args.quick else tuple(n for n in (10, 100, 1000) if n <= args.max_n)
     full_n = 40 if args.quick else 100  # objects scanned with the full 144 views
     full_positions = 6 if args.quick else 18
-    n_test_full, n_dev_full = (3, 2) if args.quick else (5, 2)
+    n_test_full, n_dev_full = (3, 2) if args.quick else (5, 6)
     names = object_names(max(sizes))
     tasks = []
     for i, name in enumerate(names):
@@ -256,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
                 n_test_full if full else 2,
                 args.seed,
                 i < full_n,
+                str(args.save_cache) if args.save_cache is not None and full else "",
             )
         )
     wall0 = time.perf_counter()
@@ -287,6 +411,13 @@ def main(argv: list[str] | None = None) -> int:
         for kind, count in d["error_kinds"].items():
             proposal_errors[kind] = proposal_errors.get(kind, 0) + count
     spurious = {split: sum(d["spurious"][split] for d in data) for split in ("dev", "test")}
+    second_looks = {
+        split: {
+            "needed": sum(d["second_looks"][split] for d in data),
+            "recovered": sum(d["second_look_recovered"][split] for d in data),
+        }
+        for split in ("dev", "test")
+    }
 
     # --- choose settings on the dev split at N = full_n (never on the test split)
     dev_data = data[:full_n]
@@ -350,6 +481,10 @@ def main(argv: list[str] | None = None) -> int:
             "top1_object_in_frame": None if acc_in_frame is None else round(acc_in_frame, 4),
             "queries_object_in_frame": int(in_frame.sum()) + failed_in,
             "proposal_failures": failed,
+            # Queries whose first view cut the object's box at the border, so the robot
+            # looked again re-centred on it; recovered = whole in the second view.
+            "second_looks": sum(d["second_looks"]["test"] for d in subset),
+            "second_look_recovered": sum(d["second_look_recovered"]["test"] for d in subset),
             "spurious_proposals": sum(d["spurious"]["test"] for d in subset),
             "top1_colour_only": round(acc_col, 4),
             "top1_bow_only": round(acc_bow, 4),
@@ -394,6 +529,7 @@ def main(argv: list[str] | None = None) -> int:
             per_n[full_n]["top1_given_a_box"] / max(1e-9, per_n[full_n]["top1_colour_only"]), 3
         ),
         "utensil_top1": round(utensil_acc, 4),
+        "second_looks_n100": per_n[100]["second_looks"] if 100 in per_n else None,
     }
     if args.quick:
         summary["top1_n40"] = per_n[40]["top1"]
@@ -427,6 +563,11 @@ def main(argv: list[str] | None = None) -> int:
             "proposal = single_object for training views, the scene query path for held-out ones",
             "proposal_errors": proposal_errors,
             "spurious_proposals": spurious,
+            "second_looks": second_looks,
+            "second_look": "as moc.tasks.scene's detect step: when the box covering the "
+            "object's projected centre touches the border, the camera moves over the table "
+            "point under that box's centre (same height, yaw and lighting) and the query is "
+            "the second view's (test:second_look_* error kinds: still cut or not proposed)",
             "query_path": "held-out views as the robot detects (moc.tasks.scene.detect_in_image): "
             "propose_objects on the full frame, boxes touching the border skipped; the query is "
             "the box covering the object's projected centre; none = a miss (test:not_proposed, "
@@ -461,6 +602,7 @@ def main(argv: list[str] | None = None) -> int:
         f"chosen: bow_norm={chosen.bow_norm} colour_weight={chosen.colour_weight} (dev top1 {best['dev_top1']})"
     )
     print(f"utensils (N={full_n}): top1 {utensil_acc:.3f}; confusion {json.dumps(confusion)}")
+    print(f"second looks (border-cut queries re-viewed): {json.dumps(second_looks)}")
     print(f"crop boxes: {', '.join(sources)}; wall {result['wall_time_s']} s -> {args.out}")
     return 0
 

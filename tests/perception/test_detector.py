@@ -140,3 +140,34 @@ def test_vectors_are_unit_norm_and_weighted() -> None:
     assert float(np.linalg.norm(v)) == pytest.approx(1.0, abs=1e-5)
     assert float(np.linalg.norm(v[1000:]) ** 2) == pytest.approx(0.25, abs=1e-5)
     assert math.isclose(float(v @ v), 1.0, abs_tol=1e-5)
+
+
+def test_masking_keeps_the_objects_words_and_drops_the_tables() -> None:
+    """One object on two different tables: with the mask its two views describe alike."""
+    obj = _object_texture(4)
+
+    def on_table(seed: int) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        # Luma-only speckle with streaks, like moc's laminate: SIFT words but no chroma.
+        grey = 120.0 + rng.normal(0.0, 12.0, (170, 200, 1))
+        grey = cv2.GaussianBlur(grey, (0, 0), 1.0 + seed % 3)[..., None]
+        crop = np.clip(np.repeat(grey, 3, axis=2), 0, 255).astype(np.uint8)
+        crop[40:130, 40:160] = obj
+        return crop
+
+    def similarity(det: Detector) -> float:
+        counts = [det.describe_parts(on_table(seed))[0] for seed in (1, 2)]
+        bow = [np.sqrt(c / c.sum()) for c in counts]
+        return float(bow[0] @ bow[1])
+
+    # No keypoint cap here, so both describe the same 5 px grid.
+    masked = Detector(config=DetectorConfig(mask_background=True, max_keypoints=None))
+    plain = Detector(config=DetectorConfig(mask_background=False, max_keypoints=None))
+    assert similarity(masked) > similarity(plain) + 0.05
+    # What the mask kept: about the object's keypoints (90 x 120 px at a 5 px stride), not
+    # the whole crop's.
+    kept = masked.describe_parts(on_table(1))[0].sum()
+    everything = plain.describe_parts(on_table(1))[0].sum()
+    assert 18 * 24 <= kept < 0.6 * everything
+    assert masked.cache_params()["mask_background"] == 1
+    assert masked.cache_params() != plain.cache_params()

@@ -11,6 +11,8 @@ from moc.perception.features import (
     colour_histogram,
     dense_keypoints,
     dense_sift,
+    masked_centres,
+    object_mask,
 )
 
 
@@ -64,3 +66,65 @@ def test_bad_images_are_rejected(bad: np.ndarray) -> None:
         dense_sift(bad)
     with pytest.raises(ConfigError):
         colour_histogram(bad)
+
+
+def _on_table(seed: int, size: int = 120) -> np.ndarray:
+    """A grey, finely speckled (luma-only) table like moc's, as the proposals see it."""
+    rng = np.random.default_rng(seed)
+    grey = 120.0 + rng.normal(0.0, 12.0, (size, size, 1))
+    return np.clip(np.repeat(grey, 3, axis=2), 0, 255).astype(np.uint8)
+
+
+def test_object_mask_covers_the_object_and_leaves_out_the_table() -> None:
+    rgb = _on_table(0)
+    rgb[40:80, 30:90] = (200, 40, 40)  # a plain red face: no gradient inside its outline
+    mask = object_mask(rgb)
+    assert mask.shape == rgb.shape[:2] and mask.dtype == bool
+    assert mask[40:80, 30:90].all()  # the interior is filled, not just the outline
+    far = np.ones_like(mask)
+    far[25:95, 15:105] = False  # more than 15 px from the object
+    assert not mask[far].any()
+    # A bare table (or a crop too small to judge) gives no usable mask: everything counts.
+    assert object_mask(_on_table(1)).all()
+    assert object_mask(rgb[:6, :6]).all()
+
+
+def test_masked_sift_and_colour_count_only_the_object() -> None:
+    rgb = _on_table(0)
+    rgb[40:80, 30:90] = (200, 40, 40)
+    mask = object_mask(rgb)
+    everything = masked_centres(120, 120)
+    inside = masked_centres(120, 120, mask=mask)
+    assert 8 <= len(inside) < len(everything)
+    assert all(mask[int(y), int(x)] for x, y in inside)
+    assert dense_sift(rgb, mask=mask).shape == (len(inside), SIFT_DIM)
+    # The masked histogram is mostly the object's red (the rest: the mask's few-px rim of
+    # table); the whole crop's is mostly grey table.
+    red = colour_histogram(np.ascontiguousarray(rgb[40:80, 30:90]))  # one-hot
+    masked_red = float(colour_histogram(rgb, mask=mask) @ red)
+    whole_red = float(colour_histogram(rgb) @ red)
+    assert whole_red == pytest.approx(40 * 60 / 120**2, abs=0.01)
+    assert masked_red > 2.4 * whole_red
+    # A keypoint cap widens the grid of a large crop instead of describing every point.
+    capped = masked_centres(400, 400, max_keypoints=300)
+    assert 200 < len(capped) <= 300 < len(masked_centres(400, 400))
+    assert dense_sift(_image(0, 400, 400), max_keypoints=300).shape == (len(capped), SIFT_DIM)
+    with pytest.raises(ConfigError, match="mask must be"):
+        dense_sift(rgb, mask=mask[:-1])
+
+
+def test_rg_histogram_ignores_brightness_unlike_crcb() -> None:
+    rgb = _image(3)
+    rgb[:30] = (180, 90, 40)
+    dim = (rgb.astype(np.float32) * 0.6).astype(np.uint8)  # the same scene, 40% less light
+    for space, least in (("rg", 0.9), ("crcb", 0.0)):
+        a = np.sqrt(colour_histogram(rgb, space=space))
+        b = np.sqrt(colour_histogram(dim, space=space))
+        assert float(a @ b) > least, space  # Hellinger similarity of the two histograms
+    rg_same = float(np.sqrt(colour_histogram(rgb)) @ np.sqrt(colour_histogram(dim)))
+    crcb_same = float(
+        np.sqrt(colour_histogram(rgb, space="crcb")) @ np.sqrt(colour_histogram(dim, space="crcb"))
+    )
+    assert rg_same > crcb_same
+    with pytest.raises(ConfigError, match="valid choices: rg, crcb"):
+        colour_histogram(rgb, space="hsv")

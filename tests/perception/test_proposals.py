@@ -203,6 +203,33 @@ def test_two_objects_apart_are_reported_with_both_boxes(
         assert_fits(best, truth, instance)
 
 
+@pytest.mark.parametrize(
+    ("left", "right"),
+    [("ycb:031_spoon", "ycb:030_fork"), ("ycb:025_mug", "ycb:032_knife")],
+)
+def test_objects_a_few_centimetres_apart_keep_their_own_boxes(
+    clean: Workcell, table_reference: float, left: str, right: str
+) -> None:
+    """Joining broken outlines (join_cells) must not merge neighbours 3 cm apart at 0.40 m."""
+    x0, y0 = CENTRE_XY_M
+    yaw = math.pi / 2  # each object's y extent lies along table x, i.e. image x
+    a = clean.add_object(left, x_m=x0, y_m=y0, yaw_rad=yaw)
+    b = clean.add_object(right, x_m=x0, y_m=y0, yaw_rad=yaw)
+    gap_m = 0.03
+    half_a, half_b = clean.object_spec(a).extents_m[1] / 2, clean.object_spec(b).extents_m[1] / 2
+    clean.set_object_pose(a, clean.resting_pose(x0 - half_a - gap_m / 2, y0, yaw))
+    clean.set_object_pose(b, clean.resting_pose(x0 + half_b + gap_m / 2, y0, yaw))
+    pose = camera_down(x0, y0, 0.40)  # the detection height (moc.tasks.scene)
+    rgb = clean.render(pose, show_robot=False)
+    truth_a, truth_b = footprint_box(clean, a, pose), footprint_box(clean, b, pose)
+    assert 25 <= truth_b[0] - truth_a[2] <= 45  # really ~3 cm apart in the image
+    boxes = propose_objects(rgb, reference_level=table_reference)
+    assert len(boxes) == 2, [as_box(box) for box in boxes]
+    for instance, truth in ((a, truth_a), (b, truth_b)):
+        best = max(boxes, key=lambda box: iou(as_box(box), truth))
+        assert_fits(best, truth, instance)
+
+
 # ---------------------------------------------------------------- synthetic images
 
 
@@ -241,6 +268,28 @@ def test_nested_boxes_are_dropped() -> None:
     )
     assert len(everything) == 2
     assert as_box(everything[1])[0] > as_box(everything[0])[0]  # largest first
+
+
+def test_a_broken_outline_is_one_box_and_separate_squares_stay_two() -> None:
+    """join_cells: pieces of one outline a few px apart join; objects further apart do not."""
+    rgb = grey_table()
+    reference = calibrate_reference_level(rgb)
+    # One object's outline, broken at two corners by 22 px gaps (a two-tone rim, a highlight).
+    draw_rect(rgb, (200, 100, 300, 104), (200, 40, 40))  # top edge
+    draw_rect(rgb, (200, 104, 204, 200), (200, 40, 40))  # left edge
+    draw_rect(rgb, (226, 196, 312, 200), (200, 40, 40))  # bottom edge, after a gap
+    draw_rect(rgb, (308, 126, 312, 196), (200, 40, 40))  # right edge, after a gap
+    # Two solid squares 40 px apart: separate objects.
+    draw_rect(rgb, (400, 150, 450, 200), (40, 40, 200))
+    draw_rect(rgb, (490, 150, 540, 200), (40, 160, 40))
+    joined = propose_objects(rgb, reference_level=reference)
+    assert len(joined) == 3
+    assert_fits(joined[0], (200, 100, 312, 200), "broken outline")
+    original = propose_objects(rgb, reference_level=reference, config=ProposalConfig(join_cells=0))
+    # The original 4-connected rule splits the outline in two L-shaped pieces.
+    assert len(original) == 4
+    with pytest.raises(ConfigError, match="join_cells"):
+        ProposalConfig(join_cells=-1)
 
 
 def test_thin_and_small_components_are_rejected() -> None:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from types import SimpleNamespace
+from typing import cast
 
 import numpy as np
 import pytest
 
 from moc.geometry import crane_pose
-from moc.model import BoundingBox
+from moc.model import BoundingBox, DetectorCache, ObjectModel
 from moc.perception.detector import Detector, Match
 from moc.perception.registration import pixel_ray_table
 from moc.sim import views
@@ -18,6 +20,7 @@ from moc.sim.workcell import SimConfig
 from moc.tasks.scene import (
     DETECT_CAMERA_HEIGHT_M,
     Detection,
+    add_model_to_detector,
     detect_objects,
     footprint_iou,
     recentre_point_m,
@@ -141,3 +144,26 @@ def test_recentre_point_is_the_box_centre_on_the_table(scene: tuple[SimRobot, De
     # It lies between the view's centre and the cut border, on the table.
     centre = pixel_ray_table(image.table_T_camera, image.intrinsics, width / 2, height / 2, 0.0)
     assert 0.2 < math.dist((x_m, y_m), centre[:2]) < 0.4
+
+
+def test_model_cache_is_reused_only_when_every_part_setting_matches() -> None:
+    rng = np.random.default_rng(5)
+    crops = [rng.integers(0, 255, size=(60, 70, 3), dtype=np.uint8) for _ in range(2)]
+    detector = Detector()
+    # Cached parts that describe() would never produce, so reuse is visible in the vectors.
+    words = np.zeros((2, detector.vocabulary.size), dtype=np.float32)
+    words[:, 7] = 3.0
+    colours = np.ones((2, detector.config.colour_bins**2), dtype=np.float32)
+
+    def model(params: dict[str, object]) -> ObjectModel:
+        cache = DetectorCache(arrays={"word_counts": words, "colour": colours}, params=params)
+        crop_objects = [SimpleNamespace(rgb=c) for c in crops]
+        return cast(ObjectModel, SimpleNamespace(detector=cache, crops=crop_objects))
+
+    fresh = dict(detector.parts_params())
+    assert add_model_to_detector(detector, model(fresh), label="cached") == 2
+    np.testing.assert_allclose(detector.vectors("cached"), detector.combine(words, colours))
+    stale = {**fresh, "colour_space": "crcb"}  # an older model's colour histograms
+    add_model_to_detector(detector, model(stale), label="stale")
+    described = np.stack([detector.describe(c) for c in crops])
+    np.testing.assert_allclose(detector.vectors("stale"), described, atol=1e-6)

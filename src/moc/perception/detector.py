@@ -1,4 +1,4 @@
-"""Instance detector: dense SIFT bag of words + Cr×Cb colour histogram, kNN over known objects.
+"""Instance detector: dense SIFT bag of words + colour histogram, kNN over known objects.
 
 Each crop becomes one vector: the word histogram of its dense SIFT descriptors under a fixed,
 generic vocabulary and its colour histogram, each normalised, weighted and concatenated, so
@@ -18,12 +18,14 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError
 from moc.perception.features import (
     COLOUR_BINS,
+    COLOUR_SPACES,
     SIFT_BLUR_SIGMA_PX,
     SIFT_KEYPOINT_SIZE_PX,
     SIFT_STRIDE_PX,
     check_rgb,
     colour_histogram,
     dense_sift,
+    object_mask,
 )
 from moc.perception.vocabulary import Vocabulary, load_default_vocabulary
 
@@ -34,22 +36,40 @@ NORMS: tuple[str, ...] = ("sqrt_l2", "l2", "l1")
 class DetectorConfig:
     """Detector settings; defaults are the ones measured best in benchmarks/detection.py."""
 
-    k: int = 4  # neighbours that vote (the original system's kNN)
-    # Share of the colour-histogram cosine in the similarity; 0.7 won the dev sweep of
-    # benchmarks/detection.py --quick (0.95 dev top-1, vs 0.74 BoW only, 0.86 colour only).
+    k: int = 4  # neighbours that vote (the original system's kNN; 1-8 within 1% on dev)
+    # Share of the colour-histogram cosine in the similarity; 0.7 won the dev split of
+    # benchmarks/detection.py at N = 100 (masked, rg: dev top-1 0.98, vs 0.94 colour only
+    # and 0.62 BoW only).
     colour_weight: float = 0.7
     bow_norm: str = "sqrt_l2"  # of the word counts: sqrt_l2 (Hellinger), l2 or l1
     colour_norm: str = "sqrt_l2"
     colour_bins: int = COLOUR_BINS
+    # rg chromaticity (brightness-invariant) or the original's Cr × Cb; see features.py.
+    colour_space: str = "rg"
     sift_size_px: float = SIFT_KEYPOINT_SIZE_PX
     sift_stride_px: int = SIFT_STRIDE_PX
     sift_blur_sigma_px: float = SIFT_BLUR_SIGMA_PX
+    # Count only the object's descriptors and pixels (moc.perception.features.object_mask),
+    # not the table around it.
+    mask_background: bool = True
+    # Large crops are described on a wider grid with at most this many keypoints (None: no
+    # cap): dense SIFT costs ~40 µs a keypoint, and a bowl's 200 px crop has 1444 at 5 px.
+    max_keypoints: int | None = 600
 
     def __post_init__(self) -> None:
         if self.k < 1:
             raise ConfigError(f"DetectorConfig.k must be >= 1, got {self.k}")
+        if self.max_keypoints is not None and self.max_keypoints < 8:
+            raise ConfigError(
+                f"DetectorConfig.max_keypoints must be >= 8 or None, got {self.max_keypoints}"
+            )
         if not 0.0 <= self.colour_weight <= 1.0:
             raise ConfigError(f"colour_weight must be in [0, 1], got {self.colour_weight}")
+        if self.colour_space not in COLOUR_SPACES:
+            raise ConfigError(
+                f"DetectorConfig.colour_space must be one of {', '.join(COLOUR_SPACES)}, "
+                f"got {self.colour_space!r}"
+            )
         for name in ("bow_norm", "colour_norm"):
             if getattr(self, name) not in NORMS:
                 raise ConfigError(
@@ -114,18 +134,22 @@ class Detector:
         """(word counts (K,), colour histogram (B*B,)) of an RGB crop (H, W, 3) uint8."""
         image = check_rgb(rgb, "crop")
         cfg = self.config
+        mask = object_mask(image) if cfg.mask_background else None
         descriptors = dense_sift(
             image,
             size_px=cfg.sift_size_px,
             stride_px=cfg.sift_stride_px,
             blur_sigma_px=cfg.sift_blur_sigma_px,
+            mask=mask,
+            max_keypoints=cfg.max_keypoints,
         )
         if len(descriptors) == 0:
             raise ConfigError(
                 f"crop of {image.shape[1]}x{image.shape[0]} px is too small for a "
                 f"{cfg.sift_size_px:g} px SIFT patch"
             )
-        return self.vocabulary.histogram(descriptors), colour_histogram(image, bins=cfg.colour_bins)
+        colours = colour_histogram(image, bins=cfg.colour_bins, mask=mask, space=cfg.colour_space)
+        return self.vocabulary.histogram(descriptors), colours
 
     def combine(
         self, word_counts: NDArray[np.floating], colours: NDArray[np.floating]
@@ -223,19 +247,33 @@ class Detector:
         rows: NDArray[np.float32] = self._rows[: self._n][self._row_label[: self._n] == ident]
         return rows.copy()
 
-    def cache_params(self) -> dict[str, str | float | int]:
-        """What a cached vector depends on: store with the vectors, compare before reuse."""
+    def parts_params(self) -> dict[str, str | float | int]:
+        """What cached word counts and colour histograms (describe_parts) depend on.
+
+        Parts cached under equal parts_params can be recombined (combine) under any
+        weighting; otherwise the crops must be described again.
+        """
         cfg = self.config
         return {
             "vocabulary": self.vocabulary.fingerprint(),
             "words": self.vocabulary.size,
             "colour_bins": cfg.colour_bins,
-            "colour_weight": cfg.colour_weight,
-            "bow_norm": cfg.bow_norm,
-            "colour_norm": cfg.colour_norm,
+            "colour_space": cfg.colour_space,
             "sift_size_px": cfg.sift_size_px,
             "sift_stride_px": cfg.sift_stride_px,
             "sift_blur_sigma_px": cfg.sift_blur_sigma_px,
+            "mask_background": int(cfg.mask_background),
+            "max_keypoints": 0 if cfg.max_keypoints is None else cfg.max_keypoints,
+        }
+
+    def cache_params(self) -> dict[str, str | float | int]:
+        """What a cached vector depends on: store with the vectors, compare before reuse."""
+        cfg = self.config
+        return {
+            **self.parts_params(),
+            "colour_weight": cfg.colour_weight,
+            "bow_norm": cfg.bow_norm,
+            "colour_norm": cfg.colour_norm,
         }
 
     # ------------------------------------------------------------------ queries

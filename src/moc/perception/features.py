@@ -1,8 +1,16 @@
-"""Local and global image features for instance detection: dense SIFT and a Cr×Cb histogram.
+"""Local and global image features for instance detection: dense SIFT and a colour histogram.
 
 Parameters follow the original system (REFERENCE.md "Detection"): SIFT descriptors on a dense
 grid, keypoint size 10 px, stride 5 px, over a grey image blurred with σ = 1 px; a 16×16
-histogram over the chroma channels (Cr, Cb).
+colour histogram. The original's histogram is over the chroma channels (Cr, Cb)
+(colour_space="crcb"); the default here is over rg chromaticity, r = R / (R + G + B) and
+g = G / (R + G + B) ("rg"), which does not move when the light gets brighter or dimmer:
+Cr and Cb are offsets that scale with brightness, so a view under a 0.6x-1.4x light lands in
+other bins (benchmarks/detection.py dev split: colour-only top-1 0.82 -> 0.94 at N = 100).
+
+Both can be restricted to an object mask (`object_mask`): a proposal box around a thin or
+round object is mostly table, and the table's words and its grey centre bins are common to
+every object, so counting them only dilutes the similarity between two views of one object.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from moc.errors import ConfigError
+from moc.perception.proposals import DEFAULT_REFERENCE_LEVEL, ProposalConfig, cell_energy
 
 SIFT_KEYPOINT_SIZE_PX = 10.0
 SIFT_STRIDE_PX = 5
@@ -22,6 +31,14 @@ SIFT_DIM = 128
 # keypoint is where SIFT's own detector would put it (octave 1), and it is 3.5x faster here.
 _SIFT_OCTAVE = 1
 COLOUR_BINS = 16  # per chroma axis: the histogram has COLOUR_BINS**2 cells
+COLOUR_SPACES: tuple[str, ...] = ("rg", "crcb")
+# rg chromaticity bins span [0, RG_RANGE) per axis; larger r or g (saturated red or green)
+# falls in the last bin. Grey sits at (1/3, 1/3).
+RG_RANGE = 0.75
+# A mask smaller than this share of the crop is not trusted: the whole crop is used instead.
+MIN_MASK_FRACTION = 0.05
+# Fewer masked keypoints than this and the mask is ignored (the crop's every keypoint counts).
+MIN_MASK_KEYPOINTS = 8
 
 _SIFT: cv2.SIFT | None = None
 
@@ -46,21 +63,76 @@ def _sift() -> cv2.SIFT:
     return _SIFT
 
 
+def _grid(height_px: int, width_px: int, size_px: float, stride_px: float) -> NDArray[np.float64]:
+    """Centres (N, 2) as (x, y) px of a grid whose size_px patches lie inside the image."""
+    half = size_px / 2.0
+    xs = np.arange(half, width_px - half + 1e-6, stride_px)
+    ys = np.arange(half, height_px - half + 1e-6, stride_px)
+    gx, gy = np.meshgrid(xs, ys)  # row-major: y outer, x inner
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def _keypoints(centres: NDArray[np.float64], size_px: float) -> list[cv2.KeyPoint]:
+    # Angle 0: descriptors are not rotated to a dominant gradient; scans see every yaw, so
+    # rotation is learned from the views instead of normalised away (as in the original).
+    octave = _SIFT_OCTAVE & 255  # OpenCV packs octave | layer << 8 | ...; layer 0
+    return [cv2.KeyPoint(float(x), float(y), size_px, 0.0, 0.0, octave) for x, y in centres]
+
+
 def dense_keypoints(
     height_px: int,
     width_px: int,
     *,
     size_px: float = SIFT_KEYPOINT_SIZE_PX,
-    stride_px: int = SIFT_STRIDE_PX,
+    stride_px: float = SIFT_STRIDE_PX,
 ) -> list[cv2.KeyPoint]:
     """Upright keypoints on a regular grid whose patches lie inside a (height, width) image."""
-    half = size_px / 2.0
-    xs = np.arange(half, width_px - half + 1e-6, stride_px)
-    ys = np.arange(half, height_px - half + 1e-6, stride_px)
-    # Angle 0: descriptors are not rotated to a dominant gradient; scans see every yaw, so
-    # rotation is learned from the views instead of normalised away (as in the original).
-    octave = _SIFT_OCTAVE & 255  # OpenCV packs octave | layer << 8 | ...; layer 0
-    return [cv2.KeyPoint(float(x), float(y), size_px, 0.0, 0.0, octave) for y in ys for x in xs]
+    return _keypoints(_grid(height_px, width_px, size_px, stride_px), size_px)
+
+
+def _in_mask(centres: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Which grid centres (N, 2) (x, y) fall on a True pixel of mask (H, W)."""
+    cols = np.clip(centres[:, 0].astype(np.int64), 0, mask.shape[1] - 1)
+    rows = np.clip(centres[:, 1].astype(np.int64), 0, mask.shape[0] - 1)
+    return np.asarray(mask[rows, cols], dtype=bool)
+
+
+def masked_centres(
+    height_px: int,
+    width_px: int,
+    *,
+    size_px: float = SIFT_KEYPOINT_SIZE_PX,
+    stride_px: float = SIFT_STRIDE_PX,
+    mask: NDArray[np.bool_] | None = None,
+    max_keypoints: int | None = None,
+) -> NDArray[np.float64]:
+    """The dense grid's centres (N, 2) (x, y) px that dense_sift describes.
+
+    mask (H, W) keeps the centres on the object (all of them if fewer than
+    MIN_MASK_KEYPOINTS remain); max_keypoints widens the stride of a large crop until at
+    most that many remain, so describing it costs no more than a mid-sized one.
+    """
+    if mask is not None and mask.shape != (height_px, width_px):
+        raise ConfigError(f"mask must be ({height_px}, {width_px}), got {mask.shape}")
+    if max_keypoints is not None and max_keypoints < MIN_MASK_KEYPOINTS:
+        raise ConfigError(f"max_keypoints must be >= {MIN_MASK_KEYPOINTS}, got {max_keypoints}")
+
+    def select(stride: float) -> NDArray[np.float64]:
+        centres = _grid(height_px, width_px, size_px, stride)
+        if mask is None:
+            return centres
+        inside = centres[_in_mask(centres, mask)]
+        return inside if len(inside) >= MIN_MASK_KEYPOINTS else centres
+
+    centres = select(float(stride_px))
+    if max_keypoints is not None and len(centres) > max_keypoints:
+        # Keypoints scale as 1 / stride²: one step to about the cap, then nudge until under.
+        stride = float(stride_px) * float(np.sqrt(len(centres) / max_keypoints))
+        centres = select(stride)
+        while len(centres) > max_keypoints:
+            stride *= 1.05
+            centres = select(stride)
+    return centres
 
 
 def dense_sift(
@@ -69,14 +141,25 @@ def dense_sift(
     size_px: float = SIFT_KEYPOINT_SIZE_PX,
     stride_px: int = SIFT_STRIDE_PX,
     blur_sigma_px: float = SIFT_BLUR_SIGMA_PX,
+    mask: NDArray[np.bool_] | None = None,
+    max_keypoints: int | None = None,
 ) -> NDArray[np.float32]:
-    """SIFT descriptors (N, 128) float32 on a dense grid; N = 0 for images smaller than a patch."""
+    """SIFT descriptors (N, 128) float32 on a dense grid; N = 0 for images smaller than a patch.
+
+    mask and max_keypoints select the grid points as masked_centres describes.
+    """
     image = check_rgb(rgb)
     if size_px <= 0 or stride_px < 1:
         raise ConfigError(f"size_px must be > 0 and stride_px >= 1, got {size_px}, {stride_px}")
-    keypoints = dense_keypoints(
-        image.shape[0], image.shape[1], size_px=size_px, stride_px=stride_px
+    centres = masked_centres(
+        image.shape[0],
+        image.shape[1],
+        size_px=size_px,
+        stride_px=stride_px,
+        mask=mask,
+        max_keypoints=max_keypoints,
     )
+    keypoints = _keypoints(centres, size_px)
     if not keypoints:
         return np.zeros((0, SIFT_DIM), dtype=np.float32)
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
@@ -88,14 +171,89 @@ def dense_sift(
     return np.ascontiguousarray(descriptors, dtype=np.float32)
 
 
-def colour_histogram(rgb: NDArray[np.uint8], *, bins: int = COLOUR_BINS) -> NDArray[np.float32]:
-    """Normalised (sum 1) Cr×Cb histogram (bins*bins,) float32, Cr major."""
+def colour_histogram(
+    rgb: NDArray[np.uint8],
+    *,
+    bins: int = COLOUR_BINS,
+    mask: NDArray[np.bool_] | None = None,
+    space: str = "rg",
+) -> NDArray[np.float32]:
+    """Normalised (sum 1) colour histogram (bins*bins,) float32 of the mask's pixels.
+
+    space "rg": r × g chromaticity, r major; "crcb": Cr × Cb, Cr major (the original's).
+    mask (H, W) bool selects the pixels (None or an all-False mask: every pixel).
+    """
     image = check_rgb(rgb)
     if bins < 1 or 256 % bins:
         raise ConfigError(f"bins must divide 256, got {bins}")
-    ycrcb = cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb)
-    shift = int(np.log2(256 // bins))
-    cr = ycrcb[..., 1].astype(np.int64) >> shift
-    cb = ycrcb[..., 2].astype(np.int64) >> shift
-    counts = np.bincount((cr * bins + cb).ravel(), minlength=bins * bins).astype(np.float32)
+    if space == "rg":
+        # +1 per channel keeps black pixels defined (they land on grey, like the table's
+        # shadows) instead of dividing by zero.
+        values = image.astype(np.float32) + 1.0
+        total = values.sum(axis=2)
+        scale = bins / RG_RANGE
+        r = np.minimum((values[..., 0] / total * scale).astype(np.int64), bins - 1)
+        g = np.minimum((values[..., 1] / total * scale).astype(np.int64), bins - 1)
+        cells = r * bins + g  # (H, W)
+    elif space == "crcb":
+        ycrcb = cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb)
+        shift = int(np.log2(256 // bins))
+        cr = ycrcb[..., 1].astype(np.int64) >> shift
+        cb = ycrcb[..., 2].astype(np.int64) >> shift
+        cells = cr * bins + cb  # (H, W)
+    else:
+        raise ConfigError(
+            f"unknown colour space {space!r}; valid choices: {', '.join(COLOUR_SPACES)}"
+        )
+    if mask is not None:
+        if mask.shape != image.shape[:2]:
+            raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
+        if mask.any():
+            cells = cells[mask]
+    counts = np.bincount(cells.ravel(), minlength=bins * bins).astype(np.float32)
     return np.asarray(counts / counts.sum(), dtype=np.float32)
+
+
+def object_mask(
+    rgb: NDArray[np.uint8],
+    *,
+    reference_level: float = DEFAULT_REFERENCE_LEVEL,
+    dilate_px: int = 3,
+    config: ProposalConfig | None = None,
+) -> NDArray[np.bool_]:
+    """The object's pixels (H, W) bool in a crop of rgb (H, W, 3) uint8; all True if unsure.
+
+    The proposals' own rule, on the crop: cells whose gradient energy passes the low
+    hysteresis threshold are object (edges and texture), regions they enclose are object
+    too (a plain-coloured face has no gradient inside its outline), dilated by dilate_px.
+    The table's texture stays below that threshold by calibration, so what is left out is
+    table. A mask under MIN_MASK_FRACTION of the crop is not trusted.
+    """
+    image = check_rgb(rgb, "crop")
+    cfg = config or ProposalConfig()
+    height, width = image.shape[:2]
+    everything = np.ones((height, width), dtype=bool)
+    if min(height, width) < cfg.cell_px:
+        return everything
+    energy = cell_energy(image, config=cfg).energy  # (rows, cols)
+    rows, cols = np.nonzero(energy > cfg.low_fraction * reference_level)
+    if len(rows) == 0:
+        return everything
+    # Paint each passing cell's pixels: a summed-area trick instead of a loop over cells.
+    marks = np.zeros((height + 1, width + 1), dtype=np.int32)
+    r0, c0 = rows * cfg.stride_px, cols * cfg.stride_px
+    np.add.at(marks, (r0, c0), 1)
+    np.add.at(marks, (r0 + cfg.cell_px, c0), -1)
+    np.add.at(marks, (r0, c0 + cfg.cell_px), -1)
+    np.add.at(marks, (r0 + cfg.cell_px, c0 + cfg.cell_px), 1)
+    painted = (marks.cumsum(axis=0).cumsum(axis=1)[:height, :width] > 0).astype(np.uint8)
+    # Holes: background regions not connected to the crop's border.
+    _, labels = cv2.connectedComponents(1 - painted, connectivity=4)
+    outside = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    mask = (painted > 0) | ~np.isin(labels, outside)
+    if dilate_px > 0:
+        kernel = np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8)
+        mask = cv2.dilate(mask.astype(np.uint8), kernel) > 0
+    if mask.mean() < MIN_MASK_FRACTION:
+        return everything
+    return np.asarray(mask, dtype=bool)

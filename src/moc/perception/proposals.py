@@ -10,7 +10,11 @@ Pipeline (all vectorised with cv2/numpy):
    5i .. 5i + 9 and columns 5j .. 5j + 9).
 5. Hysteresis without non-maximum suppression: cells above high_fraction · reference are
    seeds, cells above low_fraction · reference may join; components grow 4-connected from
-   seeds through low cells.
+   seeds through low cells. With join_cells = j > 0, low cells up to 2j cells apart
+   (8-connected after a j-cell dilation) grow into one component: an object's outline often
+   breaks at a diagonal step, a specular highlight or a two-tone edge (a can's rim, a fork's
+   tines and handle), and each piece would otherwise be a box of its own. The box is still
+   that of the low cells themselves, not of the dilation.
 6. A component's bounding box (in cells) is rejected when it is narrower than min_side_cells
    in either direction or covers fewer than min_area_cells cells (box width × height);
    boxes inside another box are dropped.
@@ -88,6 +92,10 @@ class ProposalConfig:
     low_fraction: float = 0.20
     min_side_cells: int = 2  # boxes narrower than this (either side) are rejected
     min_area_cells: int = 16  # boxes covering fewer cells (width × height) are rejected
+    # Low cells this close (in cells, after a dilation by join_cells) are one component; 0 is
+    # the original 4-connected rule. 1 joins pieces of one outline up to ~10 px apart, and
+    # keeps objects 2.5 cm apart (~30 px from 0.4 m) separate; 2 would merge them.
+    join_cells: int = 1
     drop_nested: bool = True
     # Which reference level the thresholds are fractions of: a key of REFERENCE_CHOICES.
     reference: str = "fixed"
@@ -114,6 +122,8 @@ class ProposalConfig:
             )
         if self.min_side_cells < 1 or self.min_area_cells < 1:
             raise ConfigError("min_side_cells and min_area_cells must be >= 1")
+        if self.join_cells < 0:
+            raise ConfigError(f"join_cells must be >= 0, got {self.join_cells}")
         if self.reference not in REFERENCE_CHOICES:
             raise ConfigError(
                 f"unknown reference {self.reference!r}; valid choices: "
@@ -221,20 +231,34 @@ def calibrate_reference_level(
     return max(strongest, 1e-3) * cfg.calibration_margin / cfg.low_fraction
 
 
-def _boxes_in_cells(energy: NDArray[np.float32], high: float, low: float) -> NDArray[np.int64]:
+def _boxes_in_cells(
+    energy: NDArray[np.float32], high: float, low: float, join_cells: int = 0
+) -> NDArray[np.int64]:
     """Boxes (K, 4) as (col0, row0, col1, row1) inclusive cells of the hysteresis components."""
     low_mask = (energy > low).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(low_mask, connectivity=4)
+    if join_cells > 0:
+        side = 2 * join_cells + 1
+        grown = cv2.dilate(low_mask, np.ones((side, side), np.uint8))
+        count, labels = cv2.connectedComponents(grown, connectivity=8)
+    else:
+        count, labels = cv2.connectedComponents(low_mask, connectivity=4)
     if count <= 1:
         return np.zeros((0, 4), dtype=np.int64)
     seeded = np.zeros(count, dtype=bool)
     seeded[np.unique(labels[energy > high])] = True
     seeded[0] = False  # label 0 is everything below the low threshold
-    chosen = stats[seeded]
-    col0, row0 = chosen[:, cv2.CC_STAT_LEFT], chosen[:, cv2.CC_STAT_TOP]
-    col1 = col0 + chosen[:, cv2.CC_STAT_WIDTH] - 1
-    row1 = row0 + chosen[:, cv2.CC_STAT_HEIGHT] - 1
-    return np.stack([col0, row0, col1, row1], axis=1).astype(np.int64)
+    # Extents of each component's own low cells (the dilation only decides who joins).
+    rows, cols = np.nonzero(low_mask)
+    ids = np.asarray(labels, dtype=np.int64)[rows, cols]
+    big = np.iinfo(np.int64).max
+    col0, row0 = np.full(count, big), np.full(count, big)
+    col1, row1 = np.full(count, -1), np.full(count, -1)
+    np.minimum.at(col0, ids, cols)
+    np.minimum.at(row0, ids, rows)
+    np.maximum.at(col1, ids, cols)
+    np.maximum.at(row1, ids, rows)
+    keep = seeded & (col1 >= 0)
+    return np.stack([col0[keep], row0[keep], col1[keep], row1[keep]], axis=1).astype(np.int64)
 
 
 def _drop_nested(boxes: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -280,7 +304,7 @@ def propose_objects(
     cells = cell_energy(rgb, config=cfg)
     reference = _reference_level(cells.energy, cfg, reference_level)
     boxes = _boxes_in_cells(
-        cells.energy, cfg.high_fraction * reference, cfg.low_fraction * reference
+        cells.energy, cfg.high_fraction * reference, cfg.low_fraction * reference, cfg.join_cells
     )
     if len(boxes):
         width_cells = boxes[:, 2] - boxes[:, 0] + 1

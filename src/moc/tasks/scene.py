@@ -52,17 +52,14 @@ def add_model_to_detector(detector: Detector, model: ObjectModel, *, label: str)
     """Add a model's crops under label, reusing its cached vectors when they are compatible.
 
     Returns how many vectors were added. Cached word counts and colour histograms are
-    recombined with this detector's settings when only the weighting differs; a different
-    vocabulary means describing the crops again.
+    recombined with this detector's settings when only the weighting differs; any other
+    difference (vocabulary, colour space, masking, SIFT grid) means describing the crops again.
     """
     cache = model.detector
     params = dict(cache.params) if cache is not None else {}
-    own = detector.cache_params()
-    same_words = all(
-        params.get(key) == own[key]
-        for key in ("vocabulary", "words", "colour_bins", "sift_size_px", "sift_stride_px")
-    )
-    if cache is not None and same_words and {"word_counts", "colour"} <= set(cache.arrays):
+    # Every setting the cached parts depend on must match; the weighting may differ.
+    same_parts = all(params.get(key) == value for key, value in detector.parts_params().items())
+    if cache is not None and same_parts and {"word_counts", "colour"} <= set(cache.arrays):
         vectors = detector.combine(cache.arrays["word_counts"], cache.arrays["colour"])
         detector.add_vectors(label, vectors)
         return len(vectors)
