@@ -15,10 +15,10 @@ import pytest
 from numpy.typing import NDArray
 
 from moc.geometry import Pose
-from moc.model import CONTINUOUS_SYMMETRY
+from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.perception.registration import registered_frame
 from moc.robot.clock import Clock
-from moc.tasks.servo import capture_registration_crops, servo_to_object
+from moc.tasks.servo import ServoResult, capture_registration_crops, servo_to_object
 from moc.types import CameraIntrinsics, Image
 
 TEXTURE_M_PER_PX = 0.0005
@@ -139,16 +139,9 @@ def test_servo_on_symmetric_object_reports_yaw_modulo_its_order(order: int, yaw_
     # The templates were re-centred on the rotation centre: the registered origin is there.
     origin = registered_frame(crops[0]).position_m
     assert math.hypot(origin[0] - 0.03, origin[1] + 0.03) < 0.001
-    scan_pose = world.object_pose
-    world.place(0.08, 0.05, math.radians(yaw_deg))
-    result = servo_to_object(
-        world,  # type: ignore[arg-type]
-        crops,
-        start_xy_m=(0.095, 0.04),
-        yaw_rad=0.0,
-        height_m=0.255,
+    result, truth = _move_and_servo(
+        world, crops, (0.08, 0.05, math.radians(yaw_deg)), start_xy_m=(0.095, 0.04)
     )
-    truth = world.object_pose @ scan_pose.inverse() @ registered_frame(crops[0])
     assert result.converged and result.symmetry_order == order and result.yaw_defined
     est = result.table_T_object.position_m
     assert math.hypot(est[0] - truth.position_m[0], est[1] - truth.position_m[1]) < 0.001
@@ -158,20 +151,33 @@ def test_servo_on_symmetric_object_reports_yaw_modulo_its_order(order: int, yaw_
     assert abs(result.residuals_rad[-1]) <= math.pi / order
 
 
+def _move_and_servo(
+    world: FlatWorld,
+    crops: list[RegistrationCrop],
+    place: tuple[float, float, float],
+    *,
+    start_xy_m: tuple[float, float],
+) -> tuple[ServoResult, Pose]:
+    """Move the scanned object to place (x, y, yaw), servo from start; (result, true frame)."""
+    scan_pose = world.object_pose
+    world.place(*place)
+    result = servo_to_object(
+        world,  # type: ignore[arg-type]
+        crops,
+        start_xy_m=start_xy_m,
+        yaw_rad=0.0,
+        height_m=0.255,
+    )
+    return result, world.object_pose @ scan_pose.inverse() @ registered_frame(crops[0])
+
+
 def test_asymmetric_object_keeps_its_full_yaw() -> None:
     world = FlatWorld(1)
     crops = _scan(world, (0.0, 0.0))
     assert [c.rotational_symmetry for c in crops] == [1, 1]
-    scan_pose = world.object_pose
-    world.place(-0.05, 0.06, math.radians(150.0))
-    result = servo_to_object(
-        world,  # type: ignore[arg-type]
-        crops,
-        start_xy_m=(-0.04, 0.05),
-        yaw_rad=0.0,
-        height_m=0.255,
+    result, truth = _move_and_servo(
+        world, crops, (-0.05, 0.06, math.radians(150.0)), start_xy_m=(-0.04, 0.05)
     )
-    truth = world.object_pose @ scan_pose.inverse() @ registered_frame(crops[0])
     assert result.symmetry_order == 1 and result.yaw_defined
     err = math.remainder(_yaw(result.table_T_object) - _yaw(truth), 2 * math.pi)
     assert abs(math.degrees(err)) < 1.0
@@ -186,16 +192,9 @@ def test_continuous_symmetry_servo_leaves_yaw_undefined() -> None:
     world.pattern = 128 + 90 * np.cos(0.25 * np.hypot(xx - c, yy - c))
     crops = _scan(world, (0.0, 0.0))
     assert crops[0].rotational_symmetry == CONTINUOUS_SYMMETRY
-    scan_pose = world.object_pose
-    world.place(0.02, 0.1, math.radians(-70.0))
-    result = servo_to_object(
-        world,  # type: ignore[arg-type]
-        crops,
-        start_xy_m=(0.03, 0.09),
-        yaw_rad=0.0,
-        height_m=0.255,
+    result, truth = _move_and_servo(
+        world, crops, (0.02, 0.1, math.radians(-70.0)), start_xy_m=(0.03, 0.09)
     )
-    truth = world.object_pose @ scan_pose.inverse() @ registered_frame(crops[0])
     assert not result.yaw_defined and result.registration.theta_rad is None
     assert all(r == 0.0 for r in result.residuals_rad)
     est = result.table_T_object.position_m
