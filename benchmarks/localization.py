@@ -3,7 +3,9 @@
 Per object (YCB from $MOC_YCB_DIR when set, else the packaged six, plus procedural objects):
 the operator puts it at a scan spot; the robot takes 4 registration crops with the camera
 straight over the spot at camera heights 0.255..0.655 m (as the scan does) and reads the IR
-sensor once over it for the object's top (to pick a safe servo height). Then, 10 times, the
+sensor once over it for the object's top (heights whose hand would hit it are skipped); it
+servos with the lowest reachable template that shows the whole object
+(moc.perception.registration.servo_template). Then, 10 times, the
 operator places the object at a random pose in the workspace (uniform x, y, yaw) and the
 robot servos starting with the hand over the operator's mark plus a uniform random offset of
 up to START_RADIUS_M (a stand-in for an object proposal's centre). Errors are scored against
@@ -13,7 +15,8 @@ Baselines in the same run, on the same images:
 - single-shot: the estimate after the first view, without servoing;
 - reference search: the reference's 37 rotations × 3 scales (step 1.02), integer peaks,
   run on the final servo view; plus ablations on that view (no near-tie re-ranking, the
-  previous re-ranking by worst wedge within 0.03, no sub-pixel refinement, 72 coarse rotations, square support).
+  previous re-rankings (by worst wedge within 0.03; by the colour image's NCC), no sub-pixel
+  refinement, 72 coarse rotations, square support).
 
 Symmetry: the robot decides each object's rotational symmetry from its own templates at
 capture time (moc.perception.registration.detect_rotational_symmetry; the crops are centred
@@ -50,6 +53,7 @@ from moc.perception.registration import (
     Localizer,
     RegistrationConfig,
     registered_frame,
+    servo_template,
 )
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M, hand_T_camera, hand_T_range
 from moc.sim.robot import SimRobot
@@ -68,6 +72,7 @@ ABLATIONS: dict[str, RegistrationConfig] = {
     "ours": RegistrationConfig(),
     "no_tie_break": RegistrationConfig(tie_margin=0.0),
     "tie_wedge_0.03": RegistrationConfig(tie_criterion="wedge", tie_margin=0.03),
+    "tie_colour": RegistrationConfig(tie_criterion="colour"),
     "no_subpixel": RegistrationConfig(subpixel=False),
     "coarse_72": RegistrationConfig(coarse_rotations=72),
     "square_support": RegistrationConfig(support="square"),
@@ -286,8 +291,10 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         order = crops[0].rotational_symmetry
         # A symmetry the object does not really have must not excuse flips: score raw.
         scored_order = order if judged["true"] in (None, True) else 1
-        # Servo at the lowest safe height: the finest template that the hand can reach.
-        servo_h = min(safe[0], WORKSPACE_MAX_HAND_Z_M + 0.105)
+        # Servo with the lowest reachable template that shows the whole object
+        # (moc.perception.registration.servo_template): the finest that sees all of it.
+        reachable = [c for c in crops if c.height_m - 0.105 <= WORKSPACE_MAX_HAND_Z_M] or crops[:1]
+        servo_h = reachable[servo_template(reachable)].height_m
         obj_rows = []
         for p in range(placements):
             x = float(rng.uniform(WORKSPACE.x_min_m + MARGIN_M, WORKSPACE.x_max_m - MARGIN_M))

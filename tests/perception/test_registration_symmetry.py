@@ -13,15 +13,19 @@ from numpy.typing import NDArray
 
 from moc.errors import ConfigError, LocalizationError
 from moc.geometry import Pose
-from moc.model import CONTINUOUS_SYMMETRY
+from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.perception.registration import (
+    SERVO_MAX_CUT,
     Localizer,
     RegistrationConfig,
     SymmetryConfig,
     centre_on_symmetry,
+    confirm_symmetry,
     detect_rotational_symmetry,
     make_registration_crop,
+    object_cut_fraction,
     registered_frame,
+    servo_template,
 )
 from moc.types import CameraIntrinsics, Image
 
@@ -95,10 +99,12 @@ def test_symmetry_config_rejects_bad_values() -> None:
         detect_rotational_symmetry(np.zeros((20, 30, 3), dtype=np.uint8))
 
 
-def _scene(rgb_gray_pattern: NDArray[np.uint8]) -> tuple[Image, CameraIntrinsics, Pose]:
+def _scene(
+    rgb_gray_pattern: NDArray[np.uint8], *, table_seed: int = 5
+) -> tuple[Image, CameraIntrinsics, Pose]:
     """A camera straight down at 0.3 m over a table showing the pattern at the image centre."""
     intr = CameraIntrinsics.from_fovy(640, 400, 55.0)
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(table_seed)
     table = cv2.resize(rng.random((40, 64)) * 60 + 100, (640, 400), interpolation=cv2.INTER_CUBIC)
     frame = _to_rgb(table)
     big = cv2.resize(rgb_gray_pattern, (200, 200), interpolation=cv2.INTER_CUBIC)
@@ -281,7 +287,7 @@ def test_colour_breaks_a_grey_near_tie_between_opposite_turns(angle_deg: float) 
 
 
 def test_tie_and_table_settings_are_checked() -> None:
-    with pytest.raises(ConfigError, match="valid: wedge, colour"):
+    with pytest.raises(ConfigError, match="valid: residual, wedge, colour"):
         RegistrationConfig(tie_criterion="hue")
     with pytest.raises(ConfigError, match="colour_turn_steps"):
         RegistrationConfig(colour_turn_steps=0)
@@ -289,3 +295,123 @@ def test_tie_and_table_settings_are_checked() -> None:
         RegistrationConfig(colour_chroma_weight=0.0)
     with pytest.raises(ConfigError, match="table_chroma_tol"):
         SymmetryConfig(table_chroma_tol=0.0)
+
+
+def _lit_mug(turn_deg: float) -> NDArray[np.uint8]:
+    """A mug (rim ring, dark inside, a small handle) turned by turn_deg (from +u towards +v)
+    on a plain table, under a light from the left that stays put while the mug turns: the
+    rim's shading, not the handle, dominates the whole-disc NCC."""
+    c = (N - 1) / 2
+    r, _ = _polar((c, c))
+    gray = np.full((N, N), 120.0)
+    gray = np.where(r < 34, 205.0, gray)
+    gray = np.where(r < 27, 70.0, gray)
+    # A small handle at the rim, at angle turn_deg.
+    hx = c + 37 * math.cos(math.radians(turn_deg))
+    hy = c + 37 * math.sin(math.radians(turn_deg))
+    yy, xx = np.mgrid[0:N, 0:N]
+    gray = np.where(np.hypot(xx - hx, yy - hy) < 4, 215.0, gray)
+    # World-fixed light: brighter on the left, on the mug only.
+    shade = 1.0 + 0.45 * (c - xx) / c
+    gray = np.where(r < 41, gray * shade, gray)
+    return _to_rgb(gray)
+
+
+@pytest.mark.parametrize("turn_deg", [70.0, 150.0, -110.0])
+def test_residual_sweep_finds_a_near_symmetric_objects_turn_despite_its_shading(
+    turn_deg: float,
+) -> None:
+    image, _, _ = _scene(_lit_mug(0.0))
+    crop = make_registration_crop(image, table_z_m=0.0)
+    assert detect_rotational_symmetry(crop.rgb).order == 1
+    # The mug has moved: another piece of the textured table lies around it.
+    view, _, _ = _scene(_lit_mug(turn_deg), table_seed=6)
+    cfg = RegistrationConfig(suppress_static=False)
+    assert cfg.tie_criterion == "residual"
+    reg = Localizer(cfg).locate(view, [crop])
+    err = math.degrees(math.remainder(reg.rotation_rad - math.radians(turn_deg), 2 * math.pi))
+    # The turn is found; the grey refinement after it may slide a few degrees towards the
+    # (strong, test-made) shading.
+    assert abs(err) < 8.0
+    # The whole-disc NCC alone follows the light (the turn that keeps the shading in place).
+    blind = Localizer(dataclasses.replace(cfg, tie_margin=0.0)).locate(view, [crop])
+    blind_err = math.remainder(blind.rotation_rad - math.radians(turn_deg), 2 * math.pi)
+    assert abs(math.degrees(blind_err)) > 20.0
+
+
+def _disc_crop(radius_px: float, height_m: float) -> RegistrationCrop:
+    """A template (N x N) of a textured disc of radius_px on a plain table, taken at height_m."""
+    rng = np.random.default_rng(3)
+    r, _ = _polar(((N - 1) / 2, (N - 1) / 2))
+    texture = cv2.resize(rng.random((10, 10)) * 200 + 30, (N, N), interpolation=cv2.INTER_CUBIC)
+    gray = np.where(r < radius_px, texture, 128.0)
+    cam = Pose.from_rotation(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, height_m]))
+    return RegistrationCrop(
+        rgb=_to_rgb(gray), height_m=height_m, table_T_camera=cam, m_per_px=height_m / 300.0
+    )
+
+
+def test_servo_template_is_the_lowest_that_shows_the_whole_object() -> None:
+    # The same object seen from 4 heights: it overflows the two lowest templates.
+    crops = [_disc_crop(58.0 * 0.3 / h, h) for h in (0.3, 0.4, 0.6, 0.8)]
+    cuts = [object_cut_fraction(c) for c in crops]
+    assert cuts[0] > 0.5 and cuts[1] > 0.5
+    assert cuts[2] < SERVO_MAX_CUT and cuts[3] < SERVO_MAX_CUT
+    assert servo_template(crops) == 2
+    assert servo_template(crops, min_height_m=0.7) == 3
+    # Too large for every template: the least cut one.
+    huge = [_disc_crop(90.0, h) for h in (0.3, 0.4)]
+    assert servo_template(huge) in (0, 1)
+    # A small object: the lowest (finest) template.
+    small = [_disc_crop(20.0, h) for h in (0.3, 0.4)]
+    assert servo_template(small) == 0
+    with pytest.raises(ConfigError, match=r"no registration template at or above 0\.900 m"):
+        servo_template(crops, min_height_m=0.9)
+
+
+def _table(seed: int) -> NDArray[np.float64]:
+    rng = np.random.default_rng(seed)
+    return np.asarray(
+        cv2.resize(rng.random((40, 64)) * 60 + 100, (640, 400), interpolation=cv2.INTER_CUBIC)
+    )
+
+
+def test_a_template_mostly_of_table_finds_the_object_not_the_tables_texture() -> None:
+    """A small object on a textured table fills a fifth of its template. After it moved, the
+    view shows it on another part of the table, and elsewhere the very table texture that
+    surrounded it at scan time (a tiled table): only the object's own pixels may count."""
+    intr = CameraIntrinsics.from_fovy(640, 400, 55.0)
+    cam = Pose.from_rotation(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.3]))
+    scan = _to_rgb(_table(5))
+    cv2.rectangle(scan, (300, 175), (339, 224), (200, 60, 40), -1)  # 40 x 50 px, red
+    cv2.circle(scan, (320, 190), 8, (240, 220, 60), -1)
+    crop = make_registration_crop(
+        Image(rgb=scan, intrinsics=intr, table_T_camera=cam, robot_time_s=0.0), table_z_m=0.0
+    )
+    now = _to_rgb(_table(9))
+    # The scan-time table around the object, without the object, on the left ...
+    now[100:300, 20:220] = _to_rgb(_table(5))[100:300, 220:420]
+    # ... and the object on the right, on other table.
+    patch = scan[175:225, 300:340]
+    now[140:190, 480:520] = patch
+    view = Image(rgb=now, intrinsics=intr, table_T_camera=cam, robot_time_s=0.0)
+    reg = Localizer().locate(view, [crop])
+    u = reg.offset_px[0] + intr.cx_px
+    v = reg.offset_px[1] + intr.cy_px
+    assert (u, v) == pytest.approx((500.0, 165.0), abs=2.0)
+
+
+def _as_crop(rgb: NDArray[np.uint8]) -> RegistrationCrop:
+    cam = Pose.from_rotation(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.4]))
+    return RegistrationCrop(rgb=rgb, height_m=0.4, table_T_camera=cam, m_per_px=0.002)
+
+
+def test_the_servo_template_must_agree_with_the_lowest_templates_symmetry() -> None:
+    centre = ((N - 1) / 2, (N - 1) / 2)
+    assert confirm_symmetry(4, _as_crop(_n_fold(4, centre))) == 4
+    assert confirm_symmetry(2, _as_crop(_n_fold(4, centre))) == 2  # 4-fold is also 2-fold
+    assert confirm_symmetry(4, _as_crop(_n_fold(2, centre))) == 1
+    assert confirm_symmetry(4, _as_crop(_mug(handle=False))) == 4  # continuous
+    # The rim alone looks continuous; the template that shows the handle does not.
+    assert confirm_symmetry(CONTINUOUS_SYMMETRY, _as_crop(_mug(handle=True))) == 1
+    assert confirm_symmetry(1, _as_crop(_mug(handle=False))) == 1

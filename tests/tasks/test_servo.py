@@ -8,7 +8,14 @@ import pytest
 
 from moc.errors import ConfigError
 from moc.geometry import Pose
-from moc.perception.registration import registered_frame
+from moc.model import RegistrationCrop
+from moc.perception.registration import (
+    SERVO_MAX_CUT,
+    Localizer,
+    object_cut_fraction,
+    registered_frame,
+    servo_template,
+)
 from moc.sim.baxter import hand_T_camera
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
@@ -22,6 +29,19 @@ def _planar(pose: Pose) -> tuple[float, float, float]:
     return float(pose.position_m[0]), float(pose.position_m[1]), math.atan2(x_axis[1], x_axis[0])
 
 
+def _registration_crops(robot: SimRobot, name: str) -> list[RegistrationCrop]:
+    """The operator puts name on the scan spot; the robot takes its 4 registration crops."""
+    robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
+    return capture_registration_crops(
+        robot,
+        hand_T_camera,
+        x_m=SCAN_XY_M[0],
+        y_m=SCAN_XY_M[1],
+        camera_heights_m=(0.255, 0.388, 0.522, 0.655),
+        camera_x_yaw_rad=math.pi,
+    )
+
+
 @pytest.mark.parametrize(
     ("name", "x_m", "y_m", "yaw_deg"),
     [("ycb:025_mug", 0.10, 0.15, 140.0), ("ycb:025_mug", -0.05, -0.25, -60.0)],
@@ -31,15 +51,7 @@ def test_servo_converges_on_moved_object(
 ) -> None:
     robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
     try:
-        robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
-        crops = capture_registration_crops(
-            robot,
-            hand_T_camera,
-            x_m=SCAN_XY_M[0],
-            y_m=SCAN_XY_M[1],
-            camera_heights_m=(0.255, 0.388, 0.522, 0.655),
-            camera_x_yaw_rad=math.pi,
-        )
+        crops = _registration_crops(robot, name)
         instance = robot.operator.instance(name)
         scan_pose = robot.workcell.object_pose(instance)
         robot.operator.place_object(name, x_m=x_m, y_m=y_m, yaw_rad=math.radians(yaw_deg))
@@ -74,5 +86,36 @@ def test_servo_rejects_bad_arguments(tmp_path_factory: pytest.TempPathFactory) -
             )
         with pytest.raises(ConfigError, match="no registration templates"):
             servo_to_object(robot, [], start_xy_m=(0.0, 0.0), yaw_rad=0.0, height_m=0.3)
+    finally:
+        robot.workcell.close()
+
+
+@pytest.mark.parametrize("yaw_deg", [120.0, -75.0])
+def test_servo_template_shows_a_mugs_handle_and_gets_its_yaw(
+    tmp_path_factory: pytest.TempPathFactory, yaw_deg: float
+) -> None:
+    """A wide procedural mug: its lowest template is the rim alone (the handle is outside),
+    which matches at any turn; the servo template shows the whole mug, handle included."""
+    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    name = "proc:7"
+    try:
+        crops = _registration_crops(robot, name)
+        assert object_cut_fraction(crops[0]) > 0.5
+        k = servo_template(crops)
+        assert k > 0 and object_cut_fraction(crops[k]) <= SERVO_MAX_CUT
+        instance = robot.operator.instance(name)
+        scan_pose = robot.workcell.object_pose(instance)
+        robot.operator.place_object(name, x_m=0.06, y_m=0.1, yaw_rad=math.radians(yaw_deg))
+        result = servo_to_object(
+            robot, crops, start_xy_m=(0.07, 0.09), yaw_rad=0.0, height_m=crops[k].height_m
+        )
+        assert Localizer().choose_template(crops, crops[k].height_m) == k
+        truth = (
+            robot.workcell.object_pose(instance) @ scan_pose.inverse() @ registered_frame(crops[k])
+        )
+        tx, ty, tth = _planar(truth)
+        ex, ey, eth = _planar(result.table_T_object)
+        assert math.hypot(ex - tx, ey - ty) < 0.003
+        assert abs(math.degrees(math.remainder(eth - tth, 2 * math.pi))) < 4.0
     finally:
         robot.workcell.close()

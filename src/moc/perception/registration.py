@@ -33,10 +33,18 @@ scale (3 scales, step 1.02) at full resolution in a small window, then a parabol
 fit of the correlation peak in x, y and rotation. When turns more than 10° apart score
 within tie_margin of each other (a near-symmetric view, whose whole-disc NCC hardly sees
 the detail that tells them apart, or one whose shading, which stays with the light while
-the object turns, favours a wrong turn), they are refined again and re-ranked on a colour
-image: high-passed lightness (no smooth shading) plus weighted Lab chroma (the table is
-nearly grey, so chroma is the object's own); tie_criterion="wedge" re-ranks them by their
-worst wedge's grey NCC instead.
+the object turns, favours a wrong turn), every turn is swept at once on what the template
+has beyond its rotational average: both images (high-passed lightness plus weighted Lab
+chroma) are resampled on polar grids about the point the template is most symmetric about,
+each ring's mean and first angular harmonic (the shading of a surface of revolution by a
+fixed light) are dropped, and one FFT along the angle correlates all turns. The sweep's
+turn replaces the grey one unless they agree within sweep_agree_deg; the grey image then
+only places the object at that turn. tie_criterion="colour" re-ranks the near-tie turns by
+their NCC on the colour image instead, "wedge" by their worst wedge's grey NCC.
+
+Which template to servo with: `servo_template` takes the lowest that shows the whole
+object (its disc's outer band is table), since a template that cuts the object off can
+hide what tells its turns apart (a mug's lowest template is its rim; the handle is outside).
 
 Symmetry
 --------
@@ -68,6 +76,7 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError, LocalizationError
 from moc.geometry import Pose, rot_z
 from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
+from moc.perception.features import object_mask
 from moc.types import CameraIntrinsics, Image
 
 FloatArray = NDArray[np.float64]
@@ -83,8 +92,9 @@ SEARCH_MODES: tuple[str, ...] = ("coarse_to_fine", "exhaustive")
 SUPPORT_MODES: tuple[str, ...] = ("circle", "square")
 # How near-ties between turns are re-ranked: "wedge" by the worst wedge's grey NCC,
 # "colour" by the whole disc's NCC on a shading-insensitive colour image (high-passed
-# lightness plus weighted Lab chroma, see _prepare_colour).
-TIE_CRITERIA: tuple[str, ...] = ("wedge", "colour")
+# lightness plus weighted Lab chroma, see _prepare_colour); "residual" by a sweep of every
+# turn on what the template has beyond its rotational average (see Localizer._turn_sweep).
+TIE_CRITERIA: tuple[str, ...] = ("residual", "wedge", "colour")
 
 
 def _check_positive(value: float, name: str) -> None:
@@ -217,7 +227,19 @@ class RegistrationConfig:
     tie_candidates: int = 8
     tie_min_turn_deg: float = 10.0
     tie_wedges: int = 24
-    tie_criterion: str = "colour"
+    tie_criterion: str = "residual"
+    # The residual sweep: turns sampled over the full circle, and the largest offset
+    # (template pixels) searched for the centre the template is most symmetric about.
+    sweep_turns: int = 360
+    sweep_centre_search_px: int = 25
+    # Within this of the sweep's turn the grey NCC's own (finer) turn is kept.
+    sweep_agree_deg: float = 3.0
+    # The sweep's image: lightness high-passed at this sigma (template pixels) and chroma
+    # weighted so (chosen on servo views of mustard, lemon, orange, banana and a mug kept
+    # apart from the benchmark's placements: 5 wrong turns of 158, vs 9 with the colour
+    # criterion's 3 px / 3x and 30 with the grey NCC alone).
+    sweep_highpass_sigma_px: float = 6.0
+    sweep_chroma_weight: float = 1.0
     # The colour image of the "colour" criterion: lightness minus its Gaussian blur of this
     # sigma (template pixels; removes the smooth shading that moves with the light, not
     # with the object) and the Lab chroma channels times colour_chroma_weight (the table is
@@ -261,13 +283,26 @@ class RegistrationConfig:
             raise ConfigError(f"tie_margin must be in [0, 1], got {self.tie_margin}")
         if self.tie_candidates < 1 or self.tie_wedges < 1:
             raise ConfigError("tie_candidates and tie_wedges must be >= 1")
+        if not 0.0 <= self.sweep_agree_deg <= 45.0:
+            raise ConfigError(f"sweep_agree_deg must be in [0, 45], got {self.sweep_agree_deg}")
+        if self.sweep_turns < 36:
+            raise ConfigError(f"sweep_turns must be >= 36, got {self.sweep_turns}")
+        if self.sweep_centre_search_px < 0:
+            raise ConfigError(
+                f"sweep_centre_search_px must be >= 0, got {self.sweep_centre_search_px}"
+            )
         if self.colour_turn_steps < 1:
             raise ConfigError(f"colour_turn_steps must be >= 1, got {self.colour_turn_steps}")
         if self.tie_criterion not in TIE_CRITERIA:
             raise ConfigError(
                 f"unknown tie_criterion {self.tie_criterion!r}; valid: {', '.join(TIE_CRITERIA)}"
             )
-        for name in ("colour_highpass_sigma_px", "colour_chroma_weight"):
+        for name in (
+            "colour_highpass_sigma_px",
+            "colour_chroma_weight",
+            "sweep_highpass_sigma_px",
+            "sweep_chroma_weight",
+        ):
             _check_positive(getattr(self, name), name)
 
 
@@ -340,14 +375,23 @@ def _prepare(rgb: NDArray[np.uint8], channels: str, blur_sigma_px: float) -> NDA
     return np.asarray(work, dtype=np.float32)
 
 
-def _prepare_colour(rgb: NDArray[np.uint8], cfg: RegistrationConfig) -> NDArray[np.float32]:
-    """(H, W, 3) image for the colour tie-break: high-passed L, weighted a and b (Lab)."""
+def _prepare_colour(
+    rgb: NDArray[np.uint8],
+    cfg: RegistrationConfig,
+    *,
+    highpass_sigma_px: float | None = None,
+    chroma_weight: float | None = None,
+) -> NDArray[np.float32]:
+    """(H, W, 3) image for the tie-breaks: high-passed L, weighted a and b (Lab); the
+    high-pass sigma and chroma weight default to the colour criterion's."""
+    sigma = cfg.colour_highpass_sigma_px if highpass_sigma_px is None else highpass_sigma_px
+    weight = cfg.colour_chroma_weight if chroma_weight is None else chroma_weight
     lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
     if cfg.blur_sigma_px > 0:
         lab = np.asarray(cv2.GaussianBlur(lab, (0, 0), cfg.blur_sigma_px), dtype=np.float32)
     light = lab[..., 0]
-    lab[..., 0] = light - cv2.GaussianBlur(light, (0, 0), cfg.colour_highpass_sigma_px)
-    lab[..., 1:] *= cfg.colour_chroma_weight
+    lab[..., 0] = light - cv2.GaussianBlur(light, (0, 0), sigma)
+    lab[..., 1:] *= weight
     return np.ascontiguousarray(lab, dtype=np.float32)
 
 
@@ -450,11 +494,147 @@ def _moving_weights(
     return np.asarray(moving_u8, dtype=np.float32)
 
 
+def _object_weights(crop: RegistrationCrop) -> NDArray[np.float32] | None:
+    """1 on the template's object (the proposals' mask, dilated 5 px), 0 on the table; None
+    when the mask is not trusted or leaves too little or too much of the disc."""
+    mask = object_mask(crop.rgb, dilate_px=5)
+    n = mask.shape[0]
+    inside = _circle_mask(n if n % 2 else n - 1) > 0
+    share = float(np.count_nonzero(mask[: inside.shape[0], : inside.shape[1]] & inside))
+    share /= float(np.count_nonzero(inside))
+    if not 0.03 <= share <= 0.9:
+        return None
+    return mask.astype(np.float32)
+
+
 def _parabola_offset(left: float, centre: float, right: float) -> float:
     denom = left - 2.0 * centre + right
     if denom >= 0:  # not a maximum: keep the sample
         return 0.0
     return float(np.clip(0.5 * (left - right) / denom, -0.5, 0.5))
+
+
+# The outer band of a template's disc (as fractions of its inscribed radius) that an object
+# wholly inside the disc leaves to the table.
+_CUT_BAND = (0.85, 1.0)
+SERVO_MAX_CUT = 0.05
+
+
+def object_cut_fraction(crop: RegistrationCrop) -> float:
+    """Share of the outer band of the template's disc covered by the object (the proposals'
+    object mask, moc.perception.features.object_mask): about 0 when the whole object lies
+    inside the disc, large when the template shows only part of it."""
+    mask = object_mask(crop.rgb, dilate_px=0)
+    n = mask.shape[0]
+    c0 = (n - 1) / 2.0
+    yy, xx = np.mgrid[0:n, 0:n]
+    r = np.hypot(yy - c0, xx - c0)
+    band = (r >= _CUT_BAND[0] * c0) & (r <= _CUT_BAND[1] * c0 - 1.0)
+    return float(mask[band].mean())
+
+
+def servo_template(
+    templates: Sequence[RegistrationCrop],
+    *,
+    min_height_m: float = 0.0,
+    max_cut: float = SERVO_MAX_CUT,
+) -> int:
+    """Index of the template to servo with: the lowest at or above min_height_m that shows
+    the whole object (object_cut_fraction <= max_cut), else the least cut (the lowest of
+    equals). A template that cuts the object off can hide what tells its turns apart: a
+    mug's lowest template is its rim, whose handle lies outside it."""
+    usable = [i for i, t in enumerate(templates) if t.height_m >= min_height_m - 1e-9]
+    if not usable:
+        heights = ", ".join(f"{t.height_m:.3f}" for t in templates) or "none"
+        raise ConfigError(
+            f"no registration template at or above {min_height_m:.3f} m; heights: {heights}"
+        )
+    usable.sort(key=lambda i: templates[i].height_m)
+    cuts = {i: object_cut_fraction(templates[i]) for i in usable}
+    for i in usable:
+        if cuts[i] <= max_cut:
+            return i
+    return min(usable, key=lambda i: (cuts[i], templates[i].height_m))
+
+
+def _polar(
+    image: NDArray[np.float32],
+    centre: tuple[float, float],
+    radius_px: float,
+    rings: int,
+    turns: int,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """image (H, W, C) resampled on a polar grid about centre: (turns, rings, C), row k at the
+    angle 2πk/turns from +u towards +v, ring j at radius (j + 0.5) / rings · radius_px; and
+    (turns, rings) True where the sample lies inside the image."""
+    angles = 2.0 * math.pi * np.arange(turns) / turns
+    radii = (np.arange(rings) + 0.5) / rings * radius_px
+    map_x = (centre[0] + np.cos(angles)[:, None] * radii[None, :]).astype(np.float32)
+    map_y = (centre[1] + np.sin(angles)[:, None] * radii[None, :]).astype(np.float32)
+    out = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    h, w = image.shape[:2]
+    inside = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+    return np.asarray(out.reshape(turns, rings, -1), dtype=np.float32), inside
+
+
+def _residual(polar: NDArray[np.float32], valid: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """A polar image (turns, rings, C) minus its rotational average (each ring's mean over
+    its valid samples), zero where not valid, weighted by sqrt(radius) so every ring counts
+    by its area."""
+    rings = polar.shape[1]
+    w = valid.astype(np.float32)[..., None]
+    mean = (polar * w).sum(axis=0, keepdims=True) / np.maximum(w.sum(axis=0, keepdims=True), 1.0)
+    weight = np.sqrt((np.arange(rings) + 0.5) / rings).astype(np.float32)[None, :, None]
+    return np.asarray((polar - mean) * w * weight, dtype=np.float32)
+
+
+_SYMMETRY_CENTRES: dict[tuple[int, int, bytes], tuple[float, float]] = {}
+
+
+def _most_symmetric_offset(template: NDArray[np.float32], search_px: int) -> tuple[float, float]:
+    """The offset (du, dv) from the template centre of the point the template (N, N, C) is
+    most nearly rotationally symmetric about (least residual energy, as a share of all,
+    over the disc of the template's inscribed radius; samples off the template ignored)."""
+    key = (template.shape[0], search_px, template.tobytes())
+    if key in _SYMMETRY_CENTRES:
+        return _SYMMETRY_CENTRES[key]
+    n = template.shape[0]
+    c0 = (n - 1) / 2.0
+    radius = c0 - 1.0
+    rings = max(4, int(radius) // 2)
+
+    def share(du: float, dv: float) -> float:
+        polar, valid = _polar(template, (c0 + du, c0 + dv), radius, rings, 72)
+        w = valid.astype(np.float32)[..., None]
+        mean = (polar * w).sum(axis=(0, 1), keepdims=True) / max(float(w.sum()), 1.0)
+        weight = np.sqrt((np.arange(rings) + 0.5) / rings).astype(np.float32)[None, :, None]
+        total = float(np.square((polar - mean) * w * weight).sum())
+        return float(np.square(_residual(polar, valid)).sum()) / max(total, 1e-9)
+
+    best = (share(0.0, 0.0), (0.0, 0.0))
+    for step, span in ((3, search_px), (1, 2)):
+        du0, dv0 = best[1]
+        for du in np.arange(du0 - span, du0 + span + 0.5, step):
+            for dv in np.arange(dv0 - span, dv0 + span + 0.5, step):
+                if math.hypot(du, dv) <= search_px:
+                    value = share(float(du), float(dv))
+                    if value < best[0]:
+                        best = (value, (float(du), float(dv)))
+    if len(_SYMMETRY_CENTRES) > 256:
+        _SYMMETRY_CENTRES.clear()
+    _SYMMETRY_CENTRES[key] = best[1]
+    return best[1]
+
+
+def _peak_offset(res: NDArray[np.float32], ix: int, iy: int) -> tuple[float, float]:
+    """Parabolic sub-pixel offset (dx, dy) of the peak at (ix, iy) of a response (H, W);
+    0 along an axis where the peak is on the border."""
+    dx = dy = 0.0
+    if 0 < ix < res.shape[1] - 1:
+        dx = _parabola_offset(float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1]))
+    if 0 < iy < res.shape[0] - 1:
+        dy = _parabola_offset(float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix]))
+    return dx, dy
 
 
 class Localizer:
@@ -577,6 +757,24 @@ class Localizer:
         ]
         if not rivals:
             return best
+        if cfg.tie_criterion == "residual" and colour_rgb is not None:
+            sweep_look = {
+                "highpass_sigma_px": cfg.sweep_highpass_sigma_px,
+                "chroma_weight": cfg.sweep_chroma_weight,
+            }
+            img_c = _prepare_colour(colour_rgb[0], cfg, **sweep_look)
+            tpl_c = _prepare_colour(colour_rgb[1], cfg, **sweep_look)
+            angle, x, y = self._turn_sweep(img_c, tpl_c, best)
+            if abs(math.remainder(angle - best.angle_rad, 2 * math.pi)) <= math.radians(
+                cfg.sweep_agree_deg
+            ):
+                return best  # the grey turn agrees, and is the finer of the two
+            # Otherwise the sweep's turn stands, and the grey image only places the object
+            # at it: refined in turn too, the grey optimum slides back towards where the
+            # light falls as it did at scan time (degrees, on a tall shiny bottle).
+            swept = _Candidate(score=-2.0, x_px=x, y_px=y, angle_rad=angle, scale=best.scale)
+            placed = self._refine_position(image, template, swept)
+            return placed if placed.score >= cfg.min_score else best
         if colour_rgb is not None:
             img_c = _prepare_colour(colour_rgb[0], cfg)
             tpl_c = _prepare_colour(colour_rgb[1], cfg)
@@ -590,6 +788,62 @@ class Localizer:
             return dataclasses.replace(pick, score=grey)
         scored = [(self._wedge_score(image, template, cand), cand) for cand in [best, *rivals]]
         return max(scored, key=lambda item: item[0])[1]
+
+    def _turn_sweep(
+        self,
+        image_c: NDArray[np.float32],
+        template_c: NDArray[np.float32],
+        best: _Candidate,
+    ) -> tuple[float, float, float]:
+        """The template's turn in the image from a sweep of every turn: (angle_rad, x_px,
+        y_px of the template centre at that turn).
+
+        Both images (colour-prepared, see _prepare_colour) are resampled on polar grids about
+        the point the template is most symmetric about (in the image: where best puts it) and
+        reduced to their residuals, what differs from their rotational average (a ring's
+        mean). A near-symmetric object's whole-disc NCC is dominated by its symmetric part,
+        which matches at any turn, so shading decides; the residual is what tells its turns
+        apart (a handle, a label, the tip of a lemon). One FFT along the angle correlates
+        every turn at once; static table pixels (the moving weights) do not count.
+        """
+        cfg = self.config
+        n = template_c.shape[0]
+        c0 = (n - 1) / 2.0
+        du, dv = _most_symmetric_offset(template_c, cfg.sweep_centre_search_px)
+        radius = c0 - 1.0
+        rings, turns = max(4, int(radius)), cfg.sweep_turns
+        cos_a, sin_a = math.cos(best.angle_rad), math.sin(best.angle_rad)
+        s = best.scale
+        px = best.x_px + s * (cos_a * du - sin_a * dv)
+        py = best.y_px + s * (sin_a * du + cos_a * dv)
+        centre_t = (c0 + du, c0 + dv)
+        polar_t, valid_t = _polar(template_c, centre_t, radius, rings, turns)
+        if self._weights is not None:
+            moving = _polar(self._weights[..., None], centre_t, radius, rings, turns)[0]
+            valid_t &= moving[..., 0] > 0.5
+        tpl = _residual(polar_t, valid_t)
+        polar_i, valid_i = _polar(image_c, (px, py), radius * s, rings, turns)
+        img = _residual(polar_i, valid_i)
+        # Angular harmonics 0 and 1 are dropped: a light that stays put while the object
+        # turns shades a surface of revolution as cos(angle - light) about its axis (n · l),
+        # which is harmonic 1 alone; what turns with the object (a handle, a label, a tip)
+        # has most of its energy in higher harmonics.
+        f_tpl = np.fft.rfft(tpl, axis=0)
+        f_img = np.fft.rfft(img, axis=0)
+        f_tpl[:2] = 0.0
+        f_img[:2] = 0.0
+        corr = np.fft.irfft(np.conj(f_tpl) * f_img, n=turns, axis=0).sum(axis=(1, 2))
+        energy = float(np.sqrt(np.sum(np.abs(f_tpl) ** 2) * np.sum(np.abs(f_img) ** 2)))
+        corr *= turns / max(2.0 * energy, 1e-9)
+        k = int(np.argmax(corr))
+        step = 2.0 * math.pi / turns
+        angle = k * step + step * _parabola_offset(
+            float(corr[k - 1]), float(corr[k]), float(corr[(k + 1) % turns])
+        )
+        cos_b, sin_b = math.cos(angle), math.sin(angle)
+        x = px - s * (cos_b * du - sin_b * dv)
+        y = py - s * (sin_b * du + cos_b * dv)
+        return angle, x, y
 
     def _wedge_score(
         self, image: NDArray[np.float32], template: NDArray[np.float32], cand: _Candidate
@@ -647,14 +901,8 @@ class Localizer:
                     )
         score, x, y, angle, scale, res, (ix, iy) = best
         if cfg.subpixel:
-            if 0 < ix < res.shape[1] - 1:
-                x += _parabola_offset(
-                    float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1])
-                )
-            if 0 < iy < res.shape[0] - 1:
-                y += _parabola_offset(
-                    float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix])
-                )
+            dx, dy = _peak_offset(res, ix, iy)
+            x, y = x + dx, y + dy
         return _Candidate(score=score, x_px=x, y_px=y, angle_rad=angle, scale=scale)
 
     def _score_at(
@@ -729,19 +977,23 @@ class Localizer:
                 best_scale = sc
         assert final is not None
         score, x, y, res, (ix, iy), _ = final
-        dx = dy = 0.0
-        if cfg.subpixel and 0 < ix < res.shape[1] - 1:
-            dx = _parabola_offset(
-                float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1])
-            )
-        if cfg.subpixel and 0 < iy < res.shape[0] - 1:
-            dy = _parabola_offset(
-                float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix])
-            )
+        dx, dy = _peak_offset(res, ix, iy) if cfg.subpixel else (0.0, 0.0)
         refined = _Candidate(
             score=score, x_px=x + dx, y_px=y + dy, angle_rad=angle_refined, scale=best_scale
         )
         return refined, score
+
+    def _refine_position(
+        self, image: NDArray[np.float32], template: NDArray[np.float32], cand: _Candidate
+    ) -> _Candidate:
+        """cand's best (sub-pixel) position at its own turn and scale."""
+        score, x, y, res, (ix, iy), _ = self._score_at(
+            image, template, cand, cand.angle_rad, cand.scale
+        )
+        if self.config.subpixel:
+            dx, dy = _peak_offset(res, ix, iy)
+            x, y = x + dx, y + dy
+        return dataclasses.replace(cand, score=score, x_px=x, y_px=y)
 
     def _refine_turn(
         self, image: NDArray[np.float32], template: NDArray[np.float32], cand: _Candidate
@@ -759,14 +1011,9 @@ class Localizer:
         angle = cand.angle_rad + (i - cfg.colour_turn_steps) * step
         if cfg.subpixel and 0 < i < len(results) - 1:
             angle += step * _parabola_offset(results[i - 1][0], score, results[i + 1][0])
-        if cfg.subpixel and 0 < ix < res.shape[1] - 1:
-            x += _parabola_offset(
-                float(res[iy, ix - 1]), float(res[iy, ix]), float(res[iy, ix + 1])
-            )
-        if cfg.subpixel and 0 < iy < res.shape[0] - 1:
-            y += _parabola_offset(
-                float(res[iy - 1, ix]), float(res[iy, ix]), float(res[iy + 1, ix])
-            )
+        if cfg.subpixel:
+            dx, dy = _peak_offset(res, ix, iy)
+            x, y = x + dx, y + dy
         return _Candidate(score=score, x_px=x, y_px=y, angle_rad=angle, scale=cand.scale), score
 
     def locate(
@@ -800,7 +1047,16 @@ class Localizer:
             raise ConfigError(f"registration templates must be square, got {tpl.shape[:2]}")
         self._weights = None
         if cfg.suppress_static:
-            self._weights = _moving_weights(image, crop, table_z_m, cfg)
+            # Only the object's own pixels (where the template shows it) that changed: the
+            # table around it, unchanged or out of view now, would otherwise let a template
+            # that is mostly table find the same table texture somewhere else.
+            moving = _moving_weights(image, crop, table_z_m, cfg)
+            own = _object_weights(crop)
+            if moving is not None and own is not None:
+                both = moving * own
+                self._weights = both if float(both.mean()) >= 0.03 else own
+            else:
+                self._weights = moving if moving is not None else own
         if cfg.search == "exhaustive":
             best = self._exhaustive(work, tpl)
         else:
@@ -808,7 +1064,7 @@ class Localizer:
             best = max(refined, key=lambda cand: cand.score)
             if cfg.tie_margin > 0 and crop.rotational_symmetry == 1:
                 colour_rgb = None
-                if cfg.tie_criterion == "colour":
+                if cfg.tie_criterion in ("colour", "residual"):
                     colour_rgb = (np.asarray(work_rgb, dtype=np.uint8), crop.rgb)
                 best = self._break_tie(work, tpl, refined, best, colour_rgb)
         assert best is not None
@@ -1094,6 +1350,23 @@ def _symmetry_of(gray: NDArray[np.float32], cfg: SymmetryConfig) -> SymmetryEsti
         centre_offset_px=(float(offset[0]), float(offset[1])),
         scores_by_deg=second,
     )
+
+
+def confirm_symmetry(
+    order: int, crop: RegistrationCrop, config: SymmetryConfig | None = None
+) -> int:
+    """order if crop (another template of the same object) is symmetric under it too, else 1.
+
+    The lowest template sees the most detail, so it decides the symmetry; but it may show
+    only a symmetric part of a large object (a mug's rim without its handle), so the
+    template the robot servos with must agree: continuous, or a multiple of order.
+    """
+    if order == 1:
+        return 1
+    seen = detect_rotational_symmetry(crop.rgb, config).order
+    if seen == CONTINUOUS_SYMMETRY or (order != CONTINUOUS_SYMMETRY and seen % order == 0):
+        return order
+    return 1
 
 
 # A secant gain outside this range (texture far above the table, or a tiny move) is noise.

@@ -28,8 +28,10 @@ from moc.model import BoundingBox, Crop, ObjectModel, RegistrationCrop
 from moc.perception.proposals import border_sides, calibrate_reference_level, single_object
 from moc.perception.registration import (
     centre_on_symmetry,
+    confirm_symmetry,
     make_registration_crop,
     pixel_ray_table,
+    servo_template,
 )
 from moc.robot.interface import Operator, Robot
 from moc.scan.calibration import (
@@ -398,7 +400,8 @@ class _Scanner:
         for i, height in enumerate(heights):
             out.append(crop_at(centre_xy_m[0], centre_xy_m[1], height))
             self._report("registration", i + 1, len(heights))
-        # The lowest (finest) template decides the object's rotational symmetry; a symmetric
+        # The lowest (finest) template decides the object's rotational symmetry and the
+        # template the robot will servo with must agree (confirm_symmetry); a symmetric
         # object's templates are retaken centred on its rotation centre, so the registered
         # origin sits on the symmetry axis (no extra motion for an asymmetric object).
         lowest = heights[-1]
@@ -411,6 +414,8 @@ class _Scanner:
         if order != 1:
             if (x_c, y_c) != centre_xy_m:
                 out = [crop_at(x_c, y_c, height) for height in heights]
+            order = confirm_symmetry(order, out[servo_template(out)])
+        if order != 1:
             out = [replace(crop, rotational_symmetry=order) for crop in out]
         # Templates are stored lowest first, like the heights in the reference.
         return tuple(sorted(out, key=lambda r: r.height_m))

@@ -32,9 +32,11 @@ from moc.perception.registration import (
     Localizer,
     Registration,
     centre_on_symmetry,
+    confirm_symmetry,
     make_registration_crop,
     pixel_ray_table,
     planar_pose,
+    servo_template,
     texture_height_m,
 )
 from moc.robot import Robot
@@ -129,8 +131,9 @@ def capture_registration_crops(
     Magnification comes from the intrinsics and the camera height (no calibration); the
     scan's own registration phase uses its calibrated magnification instead. With
     detect_symmetry the first listed height's template decides the object's rotational
-    symmetry (see moc.perception.registration.centre_on_symmetry): a symmetric object's
-    crops are retaken centred on its rotation centre and all record that order.
+    symmetry (see moc.perception.registration.centre_on_symmetry) and the template to servo
+    with must agree (confirm_symmetry): a symmetric object's crops are retaken centred on
+    its rotation centre and all record that order.
     """
     if not camera_heights_m:
         raise ConfigError("need at least one camera height for registration crops")
@@ -160,6 +163,9 @@ def capture_registration_crops(
         return crops
     if (x_c, y_c) != (x_m, y_m):
         crops = capture(x_c, y_c)
+    order = confirm_symmetry(order, crops[servo_template(crops)])
+    if order == 1:
+        return crops
     return [dataclasses.replace(crop, rotational_symmetry=order) for crop in crops]
 
 
