@@ -18,7 +18,7 @@ from moc.fileio import moc_cache_dir
 from moc.geometry import Pose
 from moc.model import CONTINUOUS_SYMMETRY, ObjectModel, read_model, write_model
 from moc.perception.detector import Detector
-from moc.perception.registration import registered_frame
+from moc.perception.registration import registered_frame, servo_template
 from moc.scan.basic import scan_object
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.robot import SimRobot
@@ -164,16 +164,20 @@ def detect_in_sim(
 
 
 def _servo_height_m(model: ObjectModel) -> float:
-    """The lowest registration height whose hand clears the object's top (if known)."""
+    """The height of the template to servo with: among those the hand reaches and whose
+    hand clears the object's top (the highest when the top is not known), the lowest that
+    shows the whole object (moc.perception.registration.servo_template)."""
     top = model.metadata.attributes.get("object_top_z_m")
-    heights = sorted(c.height_m for c in model.registration)
-    reachable = [h for h in heights if h - _CAMERA_ABOVE_HAND_M <= WORKSPACE_MAX_HAND_Z_M]
+    crops = sorted(model.registration, key=lambda c: c.height_m)
+    reachable = [c for c in crops if c.height_m - _CAMERA_ABOVE_HAND_M <= WORKSPACE_MAX_HAND_Z_M]
     if not reachable:
         raise ConfigError(f"no registration height of model {model.metadata.id} is reachable")
-    if isinstance(top, int | float):
-        safe = [h for h in reachable if h - _CAMERA_ABOVE_HAND_M >= top + _SERVO_CLEARANCE_M]
-        return safe[0] if safe else reachable[-1]
-    return reachable[-1]
+    if not isinstance(top, int | float):
+        return reachable[-1].height_m
+    safe = [c for c in reachable if c.height_m - _CAMERA_ABOVE_HAND_M >= top + _SERVO_CLEARANCE_M]
+    if not safe:
+        return reachable[-1].height_m
+    return safe[servo_template(safe)].height_m
 
 
 def localize_in_sim(
