@@ -10,11 +10,19 @@ bounding box (or the proposal pipeline with --crop proposal). The detector's set
 chosen on a separate dev split of held-out views (6 per object), then scored once on the
 test split. A held-out view whose object box is cut by the frame border gets the robot's
 second look (moc.tasks.scene): one more view centred over that box, counted in the output.
+Every crop, training and held out, is described with its scale on the table from its
+table_T_camera (the detector's size term), as the robot's scan and detect step do.
+
+Beyond the first 100 objects each gets --large-positions x 8 training views (default 24,
+for time; a real basic scan gives 144) and 2 test + --large-dev dev views; the settings are
+chosen on the mean of dev top-1 at N = 100 and N = 1000, each with the index it is scored
+with.
 
     MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/detection.py [--quick]
 
---save-cache DIR also writes every view's frame around the object (first 100 objects), so
-descriptor changes can be tried offline without rendering again.
+--save-cache DIR also writes, per object, every described crop with its camera pose, word
+counts, colours and lengths, and (first 100 objects) each view's frame around the object,
+so descriptor changes can be tried offline without rendering again.
 """
 
 from __future__ import annotations
@@ -156,12 +164,15 @@ def _window(frame: Any, margin_px: int = 40, stride_px: int = 5) -> dict[str, An
 
 def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[str, Any]:
     """Render and describe one object's training, dev and test views (in a worker)."""
+    from moc.perception.detector import table_metres_per_px
     from moc.perception.proposals import single_object
     from moc.sim import views
 
     index, name, n_positions, n_dev, n_test, seed, keep_crops, save_cache = task
     cell, det, crop = _STATE["cell"], _STATE["detector"], _STATE["crop"]
-    cache: dict[str, list[dict[str, Any]]] = {"train": [], "dev": [], "test": []}
+    cache: dict[str, list[dict[str, Any]]] = {
+        key: [] for split in ("train", "dev", "test") for key in (split, f"{split}_described")
+    }
     rng = np.random.default_rng([seed, index])
     t0 = time.perf_counter()
     xa, ya = float(rng.uniform(-0.04, 0.10)), float(rng.uniform(-0.25, 0.19))
@@ -179,24 +190,45 @@ def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[
         "second_look_recovered": {"dev": 0, "test": 0},  # ... proposed whole at the second
     }
     try:
-        parts: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
-        crops: list[np.ndarray] = []
+        parts: dict[str, tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]] = {}
+        crops: list[tuple[np.ndarray, float]] = []
+        intrinsics = views.workcell_intrinsics(cell)
 
         def add(split: str, view: views.ObjectView) -> None:
-            counts, hist = det.describe_parts(view.crop)
-            parts.setdefault(split, ([], []))
+            # The robot knows each view's camera pose: the crop's scale on the table.
+            scale = table_metres_per_px(view.table_T_camera, intrinsics, view.bbox_px)
+            counts, hist, lengths = det.describe_parts(view.crop, metres_per_px=scale)
+            parts.setdefault(split, ([], [], []))
             parts[split][0].append(counts.astype(np.uint16))
             parts[split][1].append(hist)
+            parts[split][2].append(lengths)
             out["sources"].add(view.box_source)
             if keep_crops and split == "test":
-                crops.append(view.crop)
+                crops.append((view.crop, scale))
+            if save_cache:
+                # The described crop itself and its camera, for offline descriptor trials.
+                cache[f"{split}_described"].append(
+                    {
+                        "crop": view.crop,
+                        "table_T_camera": view.table_T_camera.matrix(),
+                        "bbox_px": (
+                            view.bbox_px.x_px,
+                            view.bbox_px.y_px,
+                            view.bbox_px.width_px,
+                            view.bbox_px.height_px,
+                        ),
+                        "counts": counts.astype(np.uint16),
+                        "colours": hist,
+                        "lengths_m": lengths,
+                    }
+                )
 
         pos = cell.object_pose(inst).position_m
         for pose in views.scan_camera_poses((pos[0], pos[1]), rng, n_positions=n_positions):
             # One render: the truth box kept for --save-cache, the scan's own box (as
             # views.render_view(crop="proposal")) cropped from the same frame.
             frame = views.render_view(cell, inst, pose, crop="truth", keep_image=True)
-            if save_cache:
+            if save_cache and keep_crops:  # windows only of the fully scanned objects
                 record = _window(frame)
                 record["centre_px"] = _projected_centre(cell, inst, pose)
                 cache["train"].append(record)
@@ -251,7 +283,7 @@ def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[
                         looks.append((pose, frame, outcome))
                         if query is not None:
                             out["second_look_recovered"][split] += 1
-                if save_cache:
+                if save_cache and keep_crops:
                     for look_pose, look_frame, look_outcome in looks:
                         record = _window(look_frame)
                         record["centre_px"] = _projected_centre(cell, inst, look_pose)
@@ -279,16 +311,21 @@ def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[
                         out["test_in_frame"].append(in_frame)
     finally:
         cell.remove_object(inst)
-    for split, (counts, hists) in parts.items():
+    for split, (counts, hists, lengths) in parts.items():
         out[f"{split}_counts"] = np.stack(counts)
         out[f"{split}_colours"] = np.stack(hists)
+        out[f"{split}_lengths"] = np.stack(lengths)
     out["test_crops"] = crops
     out["seconds"] = time.perf_counter() - t0
     if save_cache:
         import pickle
 
         path = Path(save_cache) / f"{index:04d}.pkl"
-        path.write_bytes(pickle.dumps({"name": name, "index": index, **cache}, protocol=5))
+        path.write_bytes(
+            pickle.dumps(
+                {"name": name, "index": index, "errors": out["errors"], **cache}, protocol=5
+            )
+        )
     return out
 
 
@@ -310,10 +347,11 @@ def build(config: Any, data: list[dict[str, Any]], views_per_object: int | None)
     for item in data:
         if "train_counts" not in item:
             continue  # every training view failed its proposal: unknown, its queries miss
-        counts, cols = item["train_counts"], item["train_colours"]
+        counts, cols, lengths = item["train_counts"], item["train_colours"], item["train_lengths"]
         if views_per_object is not None:
             counts, cols = counts[:views_per_object], cols[:views_per_object]
-        det.add_vectors(item["name"], det.combine(counts, cols))
+            lengths = lengths[:views_per_object]
+        det.add_vectors(item["name"], det.combine(counts, cols, lengths))
     return det
 
 
@@ -322,7 +360,11 @@ def queries(det: Any, data: list[dict[str, Any]], split: str) -> tuple[np.ndarra
     vecs, truth = [], []
     for item in data:
         if f"{split}_counts" in item:
-            vecs.append(det.combine(item[f"{split}_counts"], item[f"{split}_colours"]))
+            vecs.append(
+                det.combine(
+                    item[f"{split}_counts"], item[f"{split}_colours"], item[f"{split}_lengths"]
+                )
+            )
             truth += [item["name"]] * len(item[f"{split}_counts"])
     return np.concatenate(vecs), truth
 
@@ -344,8 +386,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--large-positions",
         type=int,
-        default=2,
+        default=3,
         help="scan positions (x 8 gears) per object beyond the first 100",
+    )
+    parser.add_argument(
+        "--large-dev",
+        type=int,
+        default=2,
+        help="dev views per object beyond the first 100 (settings for N = 1000 are chosen on them)",
     )
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument(
@@ -375,11 +423,11 @@ def main(argv: list[str] | None = None) -> int:
                 i,
                 name,
                 full_positions if full else args.large_positions,
-                n_dev_full if full else 0,
+                n_dev_full if full else args.large_dev,
                 n_test_full if full else 2,
                 args.seed,
                 i < full_n,
-                str(args.save_cache) if args.save_cache is not None and full else "",
+                str(args.save_cache) if args.save_cache is not None else "",
             )
         )
     wall0 = time.perf_counter()
@@ -419,19 +467,29 @@ def main(argv: list[str] | None = None) -> int:
         for split in ("dev", "test")
     }
 
-    # --- choose settings on the dev split at N = full_n (never on the test split)
-    dev_data = data[:full_n]
+    # --- choose settings on the dev split (never on the test split): each config is scored
+    # with the index every N is scored with below (N = full_n: all scan views; the largest
+    # N: large_positions x 8 views of every object), by the mean of those dev top-1s, so
+    # one setting serves both the small and the large corpus.
+    dev_sizes = sorted({full_n, max(sizes)})
     sweep = []
-    for norm in ("sqrt_l2", "l2", "l1"):
-        for w in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0):
-            cfg = DetectorConfig(bow_norm=norm, colour_weight=w)
-            det = build(cfg, dev_data, None)
-            vecs, truth = queries(det, dev_data, "dev")
-            acc, _ = evaluate(det, vecs, truth)
-            sweep.append({"bow_norm": norm, "colour_weight": w, "dev_top1": round(acc, 4)})
-    candidates = [s for s in sweep if 0.0 < s["colour_weight"] < 1.0]
-    best = max(candidates, key=lambda s: (s["dev_top1"], -abs(s["colour_weight"] - 0.3)))
-    chosen = DetectorConfig(bow_norm=best["bow_norm"], colour_weight=best["colour_weight"])
+    for k in (1, 4):  # (k = 2 ranks as k = 1: two similarity-weighted votes never tie)
+        for w in (0.6, 0.7, 0.8, 0.9, 0.95):
+            for ws in (0.0, 0.05, 0.1, 0.15, 0.2):
+                cfg = DetectorConfig(k=k, colour_weight=w, size_weight=ws)
+                row: dict[str, Any] = {"k": k, "colour_weight": w, "size_weight": ws}
+                for n in dev_sizes:
+                    det = build(cfg, data[:n], None if n <= full_n else args.large_positions * 8)
+                    acc, _ = evaluate(det, *queries(det, data[:n], "dev"))
+                    row[f"dev_top1_n{n}"] = round(acc, 4)
+                row["dev_top1_mean"] = round(
+                    float(np.mean([row[f"dev_top1_n{n}"] for n in dev_sizes])), 4
+                )
+                sweep.append(row)
+    best = max(sweep, key=lambda s: s["dev_top1_mean"])
+    chosen = DetectorConfig(
+        k=best["k"], colour_weight=best["colour_weight"], size_weight=best["size_weight"]
+    )
 
     # --- score on the test split
     rows = []
@@ -455,16 +513,26 @@ def main(argv: list[str] | None = None) -> int:
             if len(in_frame) == len(hits)
             else None
         )
-        colour_only = build(replace(chosen, colour_weight=1.0), subset, vpo)
+        colour_only = build(replace(chosen, colour_weight=1.0, size_weight=0.0), subset, vpo)
         acc_col, _ = evaluate(colour_only, *queries(colour_only, subset, "test"))
-        bow_only = build(replace(chosen, colour_weight=0.0), subset, vpo)
+        bow_only = build(replace(chosen, colour_weight=0.0, size_weight=0.0), subset, vpo)
         acc_bow, _ = evaluate(bow_only, *queries(bow_only, subset, "test"))
+        # The same crops without the size term (as when the camera's scale is unknown).
+        no_size = build(replace(chosen, size_weight=0.0), subset, vpo)
+        acc_no_size, _ = evaluate(no_size, *queries(no_size, subset, "test"))
+        # Given a box, per kind of object: YCB or the procedural category.
+        per_category: dict[str, list[int]] = {}
+        for p, t in zip(preds, truth, strict=True):
+            kind = "ycb" if t.startswith("ycb:") else procedural_category(int(t[5:]))
+            tally = per_category.setdefault(kind, [0, 0])
+            tally[0] += p == t
+            tally[1] += 1
         # End-to-end query latency (describe + kNN) on real crops, in this process.
         crops = [c for d in subset for c in d["test_crops"]][:300]
         lat = []
-        for c in crops:
+        for c, scale in crops:
             t = time.perf_counter()
-            det.predict(c, top=5)
+            det.predict(c, top=5, metres_per_px=scale)
             lat.append((time.perf_counter() - t) * 1000)
         knn = []
         for v in vecs[:300]:
@@ -488,6 +556,11 @@ def main(argv: list[str] | None = None) -> int:
             "spurious_proposals": sum(d["spurious"]["test"] for d in subset),
             "top1_colour_only": round(acc_col, 4),
             "top1_bow_only": round(acc_bow, 4),
+            "top1_without_size": round(acc_no_size, 4),
+            "top1_given_a_box_by_category": {
+                kind: {"top1": round(h / q, 4), "queries": q}
+                for kind, (h, q) in sorted(per_category.items())
+            },
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 2),
             "latency_p95_ms": round(float(np.percentile(lat, 95)), 2),
             "knn_p50_ms": round(float(np.percentile(knn, 50)), 3),
@@ -530,6 +603,14 @@ def main(argv: list[str] | None = None) -> int:
         ),
         "utensil_top1": round(utensil_acc, 4),
         "second_looks_n100": per_n[100]["second_looks"] if 100 in per_n else None,
+        # What the N = 1000 index holds and how much the size term gave there.
+        "train_views_per_object_n1000": (
+            per_n[1000]["train_views_per_object"] if 1000 in per_n else None
+        ),
+        "top1_without_size_given_a_box_n1000": (
+            per_n[1000]["top1_without_size"] if 1000 in per_n else None
+        ),
+        "top1_given_a_box_n1000": per_n[1000]["top1_given_a_box"] if 1000 in per_n else None,
     }
     if args.quick:
         summary["top1_n40"] = per_n[40]["top1"]
@@ -545,7 +626,12 @@ def main(argv: list[str] | None = None) -> int:
         },
         "settings": {
             "detector": {k: getattr(chosen, k) for k in chosen.__dataclass_fields__},
-            "chosen_on": f"dev split (held-out views not in the test split), N = {full_n}",
+            "chosen_on": "dev split (held-out views not in the test split): the mean of dev "
+            f"top-1 at N = {' and '.join(str(n) for n in dev_sizes)}, each with the index that "
+            "N is scored with (dev_sweep)",
+            "size_term": "mask principal lengths in metres: each crop's scale on the table from "
+            "its table_T_camera and the intrinsics (moc.perception.detector.table_metres_per_px), "
+            "for training and query crops alike; top1_without_size = size_weight 0",
             "vocabulary": "shipped generic vocabulary (moc/assets/vocabulary), never retrained",
             "objects": {
                 "ycb": sum(n.startswith("ycb:") for n in names),
@@ -554,7 +640,8 @@ def main(argv: list[str] | None = None) -> int:
             "train_views": f"first {full_n} objects: {full_positions * 8} scan views each; "
             f"beyond: {args.large_positions * 8} (fewer for time; the N = 1000 "
             f"index uses {args.large_positions * 8} views for every object)",
-            "test_views": f"first {full_n} objects: {n_test_full} each (+{n_dev_full} dev); beyond: 2",
+            "test_views": f"first {full_n} objects: {n_test_full} each (+{n_dev_full} dev); "
+            f"beyond: 2 (+{args.large_dev} dev)",
             "rendering": "views rendered by moc.sim.views: the wrist camera model at a given "
             "table_T_camera, no arm motion simulated; full 640x400 frames (a small "
             "window measured only ~1.3x faster here: the shadow pass dominates)",
@@ -599,7 +686,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['latency_p95_ms']:>7.1f} {r['knn_p50_ms']:>8.2f}"
         )
     print(
-        f"chosen: bow_norm={chosen.bow_norm} colour_weight={chosen.colour_weight} (dev top1 {best['dev_top1']})"
+        f"chosen: k={chosen.k} colour_weight={chosen.colour_weight} "
+        f"size_weight={chosen.size_weight} (dev top1 {json.dumps(best)})"
     )
     print(f"utensils (N={full_n}): top1 {utensil_acc:.3f}; confusion {json.dumps(confusion)}")
     print(f"second looks (border-cut queries re-viewed): {json.dumps(second_looks)}")

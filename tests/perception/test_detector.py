@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from moc.errors import ConfigError
-from moc.perception.detector import Detector, DetectorConfig
+from moc.perception.detector import (
+    Detector,
+    DetectorConfig,
+    mask_lengths_m,
+    size_code,
+)
 from moc.perception.vocabulary import Vocabulary, load_default_vocabulary
 
 
@@ -123,7 +128,7 @@ def test_bad_input_gives_clear_errors(views: dict[str, list[np.ndarray]]) -> Non
         det.predict(np.zeros((6, 6, 3), np.uint8))
     with pytest.raises(ConfigError, match="uint8"):
         det.predict(views["obj0"][0].astype(np.float32))
-    with pytest.raises(ConfigError, match=r"\(n >= 1, 1256\)"):
+    with pytest.raises(ConfigError, match=r"\(n >= 1, \d+\)"):
         det.add_vectors("y", np.zeros((3, 10), np.float32))
     with pytest.raises(ConfigError, match="unknown object label 'nope'; known: obj0"):
         det.remove_object("nope")
@@ -134,11 +139,13 @@ def test_bad_input_gives_clear_errors(views: dict[str, list[np.ndarray]]) -> Non
 
 
 def test_vectors_are_unit_norm_and_weighted() -> None:
-    det = Detector(config=DetectorConfig(colour_weight=0.25))
-    v = det.describe(_object_texture(1))
+    det = Detector(config=DetectorConfig(colour_weight=0.25, size_weight=0.2))
+    v = det.describe(_object_texture(1), metres_per_px=0.001)
     assert v.shape == (det.dim,) and v.dtype == np.float32
     assert float(np.linalg.norm(v)) == pytest.approx(1.0, abs=1e-5)
-    assert float(np.linalg.norm(v[1000:]) ** 2) == pytest.approx(0.25, abs=1e-5)
+    colour_end = 1000 + det.config.colour_bins**2
+    assert float(np.linalg.norm(v[1000:colour_end]) ** 2) == pytest.approx(0.8 * 0.25, abs=1e-5)
+    assert float(np.linalg.norm(v[colour_end:]) ** 2) == pytest.approx(0.2, abs=1e-5)
     assert math.isclose(float(v @ v), 1.0, abs_tol=1e-5)
 
 
@@ -171,3 +178,86 @@ def test_masking_keeps_the_objects_words_and_drops_the_tables() -> None:
     assert 18 * 24 <= kept < 0.6 * everything
     assert masked.cache_params()["mask_background"] == 1
     assert masked.cache_params() != plain.cache_params()
+
+
+def _plain_disc(radius_px: int, rng: np.random.Generator) -> np.ndarray:
+    """A plain white disc with a thin grey ring on a noisy grey table, slightly shifted."""
+    size = 2 * radius_px + 40
+    crop = np.clip(rng.normal(110, 6, (size, size, 3)), 0, 255).astype(np.uint8)
+    centre = (size // 2 + int(rng.integers(-4, 5)), size // 2 + int(rng.integers(-4, 5)))
+    cv2.circle(crop, centre, radius_px, (235, 235, 228), -1)
+    cv2.circle(crop, centre, int(radius_px * 0.7), (200, 200, 195), 2)
+    return crop
+
+
+def test_mask_lengths_of_a_rectangle_are_its_sides_in_metres() -> None:
+    mask = np.zeros((80, 120), dtype=bool)
+    mask[20:40, 10:110] = True  # 100 x 20 px
+    lengths = mask_lengths_m(mask, 0.002)
+    assert lengths == pytest.approx([0.2, 0.04], rel=0.01)
+    with pytest.raises(ConfigError, match="metres_per_px"):
+        mask_lengths_m(mask, 0.0)
+
+
+def test_size_code_kernel_falls_with_the_size_ratio() -> None:
+    sigma = 0.15
+    codes = size_code(np.array([[0.1, 0.05], [0.11, 0.055], [0.2, 0.1], [np.nan, np.nan]]), sigma)
+    assert float(codes[0] @ codes[0]) == pytest.approx(1.0, abs=1e-5)
+    # exp(-(Δ log)² / (4 sigma²)) for Δ = log(1.1) in both lengths.
+    expected = math.exp(-(math.log(1.1) ** 2) / (4 * sigma**2))
+    assert float(codes[0] @ codes[1]) == pytest.approx(expected, abs=0.03)
+    assert float(codes[0] @ codes[2]) < 0.01  # twice the size
+    # The same length but twice the width: half the kernel (one of two lengths agrees).
+    wide = size_code(np.array([[0.1, 0.1]]), sigma)[0]
+    assert float(codes[0] @ wide) == pytest.approx(0.5, abs=0.01)
+    assert not codes[3].any()  # unknown scale: no size term
+
+
+def test_same_looking_objects_of_different_size_are_told_apart_only_by_size() -> None:
+    """A small and a large white plate whose crops look alike: the scale separates them."""
+    rng = np.random.default_rng(11)
+    # Both plates fill ~60 px radius in their crops; the large one was seen from further
+    # away (1.6x the metres per pixel), as a small saucer and a dinner plate would be.
+    small_mpp, large_mpp = 0.001, 0.0016
+    train_small = [_plain_disc(60, rng) for _ in range(8)]
+    train_large = [_plain_disc(60, rng) for _ in range(8)]
+    queries = [(_plain_disc(60, rng), "small", small_mpp) for _ in range(6)]
+    queries += [(_plain_disc(60, rng), "large", large_mpp) for _ in range(6)]
+
+    def accuracy(det: Detector, with_scale: bool) -> float:
+        det.add_object("small", train_small, metres_per_px=[small_mpp] * 8)
+        det.add_object("large", train_large, metres_per_px=[large_mpp] * 8)
+        hits = [
+            det.predict(crop, top=1, metres_per_px=mpp if with_scale else None)[0].label == label
+            for crop, label, mpp in queries
+        ]
+        return sum(hits) / len(hits)
+
+    assert accuracy(Detector(), with_scale=True) == 1.0
+    # Without the query's scale (or with the term off) the two are a coin toss.
+    assert accuracy(Detector(), with_scale=False) <= 0.75
+    assert accuracy(Detector(config=DetectorConfig(size_weight=0.0)), with_scale=True) <= 0.75
+
+
+def test_unknown_scale_leaves_the_ranking_of_colour_and_words(
+    views: dict[str, list[np.ndarray]],
+) -> None:
+    """Without metres_per_px a query ranks objects exactly as a detector without size does."""
+    sized = Detector()
+    plain = Detector(config=DetectorConfig(size_weight=0.0))
+    for label in ("obj0", "obj1", "obj2"):
+        sized.add_object(label, views[label][:6], metres_per_px=[0.001] * 6)
+        plain.add_object(label, views[label][:6])
+    for label in ("obj0", "obj1", "obj2"):
+        for crop in views[label][10:]:
+            a, b = sized.predict(crop, top=3), plain.predict(crop, top=3)
+            assert [m.label for m in a] == [m.label for m in b]
+            assert [m.votes for m in a] == [m.votes for m in b]
+    v = sized.describe(views["obj0"][0])
+    assert float(v @ v) == pytest.approx(1.0 - sized.config.size_weight, abs=1e-5)
+    with pytest.raises(ConfigError, match="2 metres_per_px"):
+        sized.add_object("obj9", views["obj0"][:3], metres_per_px=[0.001, 0.001])
+    with pytest.raises(ConfigError, match="size_weight"):
+        DetectorConfig(size_weight=1.0)
+    assert sized.cache_params()["size_weight"] == sized.config.size_weight
+    assert sized.parts_params()["size_features"] == plain.parts_params()["size_features"]

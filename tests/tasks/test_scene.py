@@ -12,7 +12,7 @@ import pytest
 
 from moc.geometry import crane_pose
 from moc.model import BoundingBox, DetectorCache, ObjectModel
-from moc.perception.detector import Detector, Match
+from moc.perception.detector import Detector, Match, table_metres_per_px
 from moc.perception.registration import pixel_ray_table
 from moc.sim import views
 from moc.sim.robot import SimRobot
@@ -27,6 +27,7 @@ from moc.tasks.scene import (
     same_object,
     second_look_points,
 )
+from moc.types import CameraIntrinsics
 
 CUT = "ycb:025_mug"  # put where the planned view cuts it
 WHOLE = "proc:12"  # in the middle of the planned view
@@ -154,16 +155,37 @@ def test_model_cache_is_reused_only_when_every_part_setting_matches() -> None:
     words = np.zeros((2, detector.vocabulary.size), dtype=np.float32)
     words[:, 7] = 3.0
     colours = np.ones((2, detector.config.colour_bins**2), dtype=np.float32)
+    lengths = np.full((2, 2), 0.05, dtype=np.float32)
+    cfg = SimConfig()
+    intrinsics = CameraIntrinsics.from_fovy(
+        cfg.image_width_px, cfg.image_height_px, cfg.camera_fovy_deg
+    )
+    camera = views.camera_pose(0.0, 0.0, 0.4, 0.0)
+    box = BoundingBox(x_px=300, y_px=170, width_px=70, height_px=60)
 
-    def model(params: dict[str, object]) -> ObjectModel:
-        cache = DetectorCache(arrays={"word_counts": words, "colour": colours}, params=params)
-        crop_objects = [SimpleNamespace(rgb=c) for c in crops]
-        return cast(ObjectModel, SimpleNamespace(detector=cache, crops=crop_objects))
+    def model(params: dict[str, object], arrays: dict[str, np.ndarray]) -> ObjectModel:
+        cache = DetectorCache(arrays=arrays, params=params)
+        crop_objects = [SimpleNamespace(rgb=c, table_T_camera=camera, bbox_px=box) for c in crops]
+        metadata = SimpleNamespace(intrinsics=intrinsics, id="m")
+        return cast(
+            ObjectModel, SimpleNamespace(detector=cache, crops=crop_objects, metadata=metadata)
+        )
 
+    parts = {"word_counts": words, "colour": colours, "lengths_m": lengths}
     fresh = dict(detector.parts_params())
-    assert add_model_to_detector(detector, model(fresh), label="cached") == 2
-    np.testing.assert_allclose(detector.vectors("cached"), detector.combine(words, colours))
+    assert add_model_to_detector(detector, model(fresh, parts), label="cached") == 2
+    np.testing.assert_allclose(
+        detector.vectors("cached"), detector.combine(words, colours, lengths)
+    )
+    # Re-described from the crops, each at its camera's scale on the table.
+    scale = table_metres_per_px(camera, intrinsics, box)
+    assert scale == pytest.approx(0.4 / intrinsics.fx_px)
+    described = np.stack([detector.describe(c, metres_per_px=scale) for c in crops])
     stale = {**fresh, "colour_space": "crcb"}  # an older model's colour histograms
-    add_model_to_detector(detector, model(stale), label="stale")
-    described = np.stack([detector.describe(c) for c in crops])
+    add_model_to_detector(detector, model(stale, parts), label="stale")
     np.testing.assert_allclose(detector.vectors("stale"), described, atol=1e-6)
+    # A model built before sizes were measured: its parts are not mixed in but re-described.
+    old = {k: v for k, v in fresh.items() if k != "size_features"}
+    no_size = {"word_counts": words, "colour": colours}
+    add_model_to_detector(detector, model(old, no_size), label="old")
+    np.testing.assert_allclose(detector.vectors("old"), described, atol=1e-6)

@@ -17,7 +17,7 @@ from moc.model import (
     ObjectModel,
     PhaseTime,
 )
-from moc.perception.detector import Detector
+from moc.perception.detector import Detector, table_metres_per_px
 from moc.perception.grasps import propose_grasps
 from moc.perception.heightmap import accumulate_heightmap
 from moc.scan.basic import ScanData
@@ -57,16 +57,29 @@ def _depth(data: ScanData, config: BuildConfig) -> DepthData | None:
 def _detector_cache(data: ScanData, detector: Detector) -> DetectorCache:
     counts = []
     colours = []
+    lengths = []
     for crop in data.crops:
-        c, h = detector.describe_parts(crop.rgb)
+        # Every scan crop was taken at a known table_T_camera: its scale on the table
+        # (calibrated surface height) gives the object's size in metres.
+        scale = table_metres_per_px(
+            crop.table_T_camera, data.intrinsics, crop.bbox_px, table_z_m=data.calibration.table_z_m
+        )
+        c, h, m = detector.describe_parts(crop.rgb, metres_per_px=scale)
         counts.append(c)
         colours.append(h)
+        lengths.append(m)
     word_counts = np.asarray(counts, dtype=np.float32)
     colour_hist = np.asarray(colours, dtype=np.float32)
-    vectors = detector.combine(word_counts, colour_hist)
+    lengths_m = np.asarray(lengths, dtype=np.float32).reshape(len(lengths), 2)
+    vectors = detector.combine(word_counts, colour_hist, lengths_m)
     params: Mapping[str, JsonValue] = dict(detector.cache_params())
     return DetectorCache(
-        arrays={"vectors": vectors, "word_counts": word_counts, "colour": colour_hist},
+        arrays={
+            "vectors": vectors,
+            "word_counts": word_counts,
+            "colour": colour_hist,
+            "lengths_m": lengths_m,
+        },
         params=params,
     )
 

@@ -11,7 +11,7 @@ import numpy as np
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import crane_pose
 from moc.model import BoundingBox, ObjectModel
-from moc.perception.detector import Detector, Match
+from moc.perception.detector import Detector, Match, table_metres_per_px
 from moc.perception.proposals import border_sides, propose_objects
 from moc.perception.registration import pixel_ray_table
 from moc.robot import Robot
@@ -59,13 +59,21 @@ def add_model_to_detector(detector: Detector, model: ObjectModel, *, label: str)
     params = dict(cache.params) if cache is not None else {}
     # Every setting the cached parts depend on must match; the weighting may differ.
     same_parts = all(params.get(key) == value for key, value in detector.parts_params().items())
-    if cache is not None and same_parts and {"word_counts", "colour"} <= set(cache.arrays):
-        vectors = detector.combine(cache.arrays["word_counts"], cache.arrays["colour"])
+    parts = {"word_counts", "colour", "lengths_m"}
+    if cache is not None and same_parts and parts <= set(cache.arrays):
+        vectors = detector.combine(
+            cache.arrays["word_counts"], cache.arrays["colour"], cache.arrays["lengths_m"]
+        )
         detector.add_vectors(label, vectors)
         return len(vectors)
     if not model.crops:
         raise ConfigError(f"model {model.metadata.id} ({label}) has no crops to detect it by")
-    detector.add_object(label, [crop.rgb for crop in model.crops])
+    # Re-described as the scan's build does: each crop's scale from its camera pose.
+    intrinsics = model.metadata.intrinsics
+    scales: list[float | None] = [
+        table_metres_per_px(crop.table_T_camera, intrinsics, crop.bbox_px) for crop in model.crops
+    ]
+    detector.add_object(label, [crop.rgb for crop in model.crops], metres_per_px=scales)
     return len(model.crops)
 
 
@@ -157,7 +165,8 @@ def _detect_and_cut(
             cut.append(box)
             continue
         crop = rgb[box.y_px : box.y_px + box.height_px, box.x_px : box.x_px + box.width_px]
-        matches = detector.predict(np.ascontiguousarray(crop), top=3)
+        scale = table_metres_per_px(image.table_T_camera, image.intrinsics, box)
+        matches = detector.predict(np.ascontiguousarray(crop), top=3, metres_per_px=scale)
         found.append(
             Detection(
                 box=box,
