@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, LocalizationError
 from moc.geometry import Pose
 from moc.model import RegistrationCrop
 from moc.perception.registration import (
@@ -117,5 +117,46 @@ def test_servo_template_shows_a_mugs_handle_and_gets_its_yaw(
         ex, ey, eth = _planar(result.table_T_object)
         assert math.hypot(ex - tx, ey - ty) < 0.003
         assert abs(math.degrees(math.remainder(eth - tth, 2 * math.pi))) < 4.0
+    finally:
+        robot.workcell.close()
+
+
+def test_servo_does_not_follow_a_match_far_from_the_start(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> None:
+    """The start point is where the object was detected: a match 10 cm away (here the real
+    mug, as a false match on other things would be) is refused rather than flown to."""
+    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    name = "ycb:025_mug"
+    try:
+        crops = _registration_crops(robot, name)
+        robot.operator.place_object(name, x_m=0.08, y_m=0.15, yaw_rad=0.3)
+        with pytest.raises(LocalizationError, match="near the start point"):
+            servo_to_object(robot, crops, start_xy_m=(0.08, 0.05), yaw_rad=0.0, height_m=0.26)
+        # Within max_start_offset_m of the start, the same object is found.
+        result = servo_to_object(
+            robot,
+            crops,
+            start_xy_m=(0.08, 0.05),
+            yaw_rad=0.0,
+            height_m=0.26,
+            max_start_offset_m=0.15,
+        )
+        assert (
+            math.hypot(
+                result.table_T_object.position_m[0] - 0.08,
+                result.table_T_object.position_m[1] - 0.15,
+            )
+            < 0.03
+        )
+        with pytest.raises(ConfigError, match="max_start_offset_m"):
+            servo_to_object(
+                robot,
+                crops,
+                start_xy_m=(0.0, 0.0),
+                yaw_rad=0.0,
+                height_m=0.26,
+                max_start_offset_m=0.0,
+            )
     finally:
         robot.workcell.close()

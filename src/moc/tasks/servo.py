@@ -182,6 +182,7 @@ def servo_to_object(
     table_z_m: float = 0.0,
     localizer: Localizer | None = None,
     first_min_score: float = 0.25,
+    max_start_offset_m: float = 0.08,
 ) -> ServoResult:
     """Servo the camera onto a registered object starting near start_xy_m.
 
@@ -189,14 +190,18 @@ def servo_to_object(
     flown at that template's exact height. yaw_rad is the hand yaw of the first view. The
     first move puts the *hand* over start_xy_m, and hand_T_camera is read off the first
     image, so the loop works on any Robot; if that view finds the object only weakly or not
-    at all, a second look puts the camera itself over start_xy_m (see _first_fix). Raises
-    LocalizationError if the object is not seen and UnreachableError if a view cannot be
-    reached. With a symmetric template the yaw is modulo its symmetry (ServoResult).
+    at all, a second look puts the camera itself over start_xy_m (see _first_fix). A first
+    fix farther than max_start_offset_m from start_xy_m (where the object was detected) is
+    not believed: it is a false match elsewhere, and following it would fly the hand away.
+    Raises LocalizationError if the object is not seen (or only that far away) and
+    UnreachableError if a view cannot be reached. With a symmetric template the yaw is modulo its symmetry (ServoResult).
     """
     if max_iterations < 1:
         raise ConfigError(f"max_iterations must be >= 1, got {max_iterations}")
     if tolerance_m <= 0 or tolerance_rad <= 0:
         raise ConfigError("tolerance_m and tolerance_rad must be > 0")
+    if max_start_offset_m <= 0:
+        raise ConfigError(f"max_start_offset_m must be > 0, got {max_start_offset_m}")
     loc = localizer or Localizer()
     index = loc.choose_template(templates, height_m)
     template = templates[index]
@@ -251,6 +256,7 @@ def servo_to_object(
                 camera_z_m=camera_z_m,
                 table_z_m=table_z_m,
                 min_score=first_min_score,
+                max_start_offset_m=max_start_offset_m,
             )
             hand = robot.hand_pose()
         else:
@@ -319,21 +325,31 @@ def _first_fix(
     camera_z_m: float,
     table_z_m: float,
     min_score: float,
+    max_start_offset_m: float,
 ) -> tuple[Registration, Image]:
     """The first localization and the image it came from.
 
     The first view has the hand, not the camera, over the start point, so a small object
-    may sit near the image border, seen from the side. If that view gives no match or only
+    may sit near the image border, seen from the side. If that view gives no match, only
     a weak one (below the localizer's full threshold, where a false match on table texture
-    can win), look again with the camera straight over the start point and keep the better.
+    can win) or one farther than max_start_offset_m from the start point, look again with
+    the camera straight over the start point and keep the better of the plausible ones.
     """
+
+    def offset_m(reg: Registration) -> float:
+        return math.hypot(reg.x_m - start_xy_m[0], reg.y_m - start_xy_m[1])
+
     first_error: LocalizationError | None = None
     reg: Registration | None = None
     try:
         reg = loc.locate(image, templates, table_z_m=table_z_m, min_score=min_score)
     except LocalizationError as exc:
         first_error = exc
-    if reg is not None and reg.score >= loc.config.min_score:
+    if (
+        reg is not None
+        and reg.score >= loc.config.min_score
+        and offset_m(reg) <= max_start_offset_m
+    ):
         return reg, image
     x_axis = image.table_T_camera.rotation[:, 0]
     robot.move_hand(
@@ -346,14 +362,21 @@ def _first_fix(
         )
     )
     centred = robot.camera()
+    again: Registration | None = None
     try:
         again = loc.locate(centred, templates, table_z_m=table_z_m, min_score=min_score)
     except LocalizationError:
         if reg is None:
             assert first_error is not None
             raise first_error from None
-        again = None
-    if again is not None and (reg is None or again.score > reg.score):
-        return again, centred
-    assert reg is not None
-    return reg, image
+    looks = [(r, view) for r, view in ((reg, image), (again, centred)) if r is not None]
+    plausible = [(r, view) for r, view in looks if offset_m(r) <= max_start_offset_m]
+    if not plausible:
+        nearest = min(offset_m(r) for r, _ in looks)
+        raise LocalizationError(
+            f"object not found near the start point ({start_xy_m[0]:.3f}, "
+            f"{start_xy_m[1]:.3f}) m: the best matches lie {nearest:.3f} m away, more than "
+            f"max_start_offset_m = {max_start_offset_m} m"
+        )
+    best, view = max(plausible, key=lambda item: item[0].score)
+    return best, view
