@@ -19,7 +19,7 @@ from moc.perception.registration import (
 from moc.sim.baxter import hand_T_camera
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
-from moc.tasks.servo import capture_registration_crops, servo_to_object
+from moc.tasks.servo import ServoResult, capture_registration_crops, servo_to_object
 
 SCAN_XY_M = (0.03, -0.03)
 
@@ -131,32 +131,19 @@ def test_servo_does_not_follow_a_match_far_from_the_start(
     try:
         crops = _registration_crops(robot, name)
         robot.operator.place_object(name, x_m=0.08, y_m=0.15, yaw_rad=0.3)
+        start = (0.08, 0.05)
+
+        def servo(**kwargs: float) -> ServoResult:
+            return servo_to_object(
+                robot, crops, start_xy_m=start, yaw_rad=0.0, height_m=0.26, **kwargs
+            )
+
         with pytest.raises(LocalizationError, match="near the start point"):
-            servo_to_object(robot, crops, start_xy_m=(0.08, 0.05), yaw_rad=0.0, height_m=0.26)
+            servo()
         # Within max_start_offset_m of the start, the same object is found.
-        result = servo_to_object(
-            robot,
-            crops,
-            start_xy_m=(0.08, 0.05),
-            yaw_rad=0.0,
-            height_m=0.26,
-            max_start_offset_m=0.15,
-        )
-        assert (
-            math.hypot(
-                result.table_T_object.position_m[0] - 0.08,
-                result.table_T_object.position_m[1] - 0.15,
-            )
-            < 0.03
-        )
+        xy = servo(max_start_offset_m=0.15).table_T_object.position_m[:2]
+        assert math.hypot(xy[0] - 0.08, xy[1] - 0.15) < 0.03
         with pytest.raises(ConfigError, match="max_start_offset_m"):
-            servo_to_object(
-                robot,
-                crops,
-                start_xy_m=(0.0, 0.0),
-                yaw_rad=0.0,
-                height_m=0.26,
-                max_start_offset_m=0.0,
-            )
+            servo(max_start_offset_m=0.0)
     finally:
         robot.workcell.close()
