@@ -65,6 +65,7 @@ continuous symmetry, no yaw at all (Registration.theta_rad is None).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -577,15 +578,24 @@ def _polar(
     return np.asarray(out.reshape(turns, rings, -1), dtype=np.float32), inside
 
 
-def _residual(polar: NDArray[np.float32], valid: NDArray[np.bool_]) -> NDArray[np.float32]:
-    """A polar image (turns, rings, C) minus its rotational average (each ring's mean over
-    its valid samples), zero where not valid, weighted by sqrt(radius) so every ring counts
-    by its area."""
+def _deviation(
+    polar: NDArray[np.float32], valid: NDArray[np.bool_], axes: tuple[int, ...]
+) -> NDArray[np.float32]:
+    """A polar image (turns, rings, C) minus its mean over axes (valid samples only), zero
+    where not valid, weighted by sqrt(radius) so every ring counts by its area."""
     rings = polar.shape[1]
     w = valid.astype(np.float32)[..., None]
-    mean = (polar * w).sum(axis=0, keepdims=True) / np.maximum(w.sum(axis=0, keepdims=True), 1.0)
+    mean = (polar * w).sum(axis=axes, keepdims=True) / np.maximum(
+        w.sum(axis=axes, keepdims=True), 1.0
+    )
     weight = np.sqrt((np.arange(rings) + 0.5) / rings).astype(np.float32)[None, :, None]
     return np.asarray((polar - mean) * w * weight, dtype=np.float32)
+
+
+def _residual(polar: NDArray[np.float32], valid: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """What a polar image (turns, rings, C) has beyond its rotational average (each ring's
+    mean), as _deviation weights it."""
+    return _deviation(polar, valid, (0,))
 
 
 _SYMMETRY_CENTRES: dict[tuple[int, int, bytes], tuple[float, float]] = {}
@@ -595,7 +605,8 @@ def _most_symmetric_offset(template: NDArray[np.float32], search_px: int) -> tup
     """The offset (du, dv) from the template centre of the point the template (N, N, C) is
     most nearly rotationally symmetric about (least residual energy, as a share of all,
     over the disc of the template's inscribed radius; samples off the template ignored)."""
-    key = (template.shape[0], search_px, template.tobytes())
+    digest = hashlib.blake2b(template.tobytes(), digest_size=16).digest()
+    key = (template.shape[0], search_px, digest)
     if key in _SYMMETRY_CENTRES:
         return _SYMMETRY_CENTRES[key]
     n = template.shape[0]
@@ -605,10 +616,7 @@ def _most_symmetric_offset(template: NDArray[np.float32], search_px: int) -> tup
 
     def share(du: float, dv: float) -> float:
         polar, valid = _polar(template, (c0 + du, c0 + dv), radius, rings, 72)
-        w = valid.astype(np.float32)[..., None]
-        mean = (polar * w).sum(axis=(0, 1), keepdims=True) / max(float(w.sum()), 1.0)
-        weight = np.sqrt((np.arange(rings) + 0.5) / rings).astype(np.float32)[None, :, None]
-        total = float(np.square((polar - mean) * w * weight).sum())
+        total = float(np.square(_deviation(polar, valid, (0, 1))).sum())
         return float(np.square(_residual(polar, valid)).sum()) / max(total, 1e-9)
 
     best = (share(0.0, 0.0), (0.0, 0.0))
