@@ -11,17 +11,19 @@ chosen on a separate dev split of held-out views (6 per object), then scored onc
 test split. A held-out view whose object box is cut by the frame border gets the robot's
 second look (moc.tasks.scene): one more view centred over that box, counted in the output.
 Every crop, training and held out, is described with its scale on the table from its
-table_T_camera (the detector's size term), as the robot's scan and detect step do.
+table_T_camera (the detector's metric shape blocks), as the robot's scan and detect step do.
 
-Beyond the first 100 objects each gets --large-positions x 8 training views (default 24,
-for time; a real basic scan gives 144) and 2 test + --large-dev dev views; the settings are
-chosen on the mean of dev top-1 at N = 100 and N = 1000, each with the index it is scored
-with.
+Beyond the first 100 objects each gets --large-positions x 8 training views (default 48,
+for time; a real basic scan gives 144) and 2 test + --large-dev dev views; the block weights
+are chosen on the mean of dev top-1 at N = 100 and N = 1000, each with the index it is
+scored with (a coordinate search from DetectorConfig's defaults, on per-block similarities).
+Also scored on the same crops: colour only, words only, without the shape blocks, and the
+previous default detector (words, hard 16 x 16 colour cells, size).
 
     MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/detection.py [--quick]
 
---save-cache DIR also writes, per object, every described crop with its camera pose, word
-counts, colours and lengths, and (first 100 objects) each view's frame around the object,
+--save-cache DIR also writes, per object, every described crop with its camera pose and
+its described parts, and (first 100 objects) each view's frame around the object,
 so descriptor changes can be tried offline without rendering again.
 """
 
@@ -45,6 +47,16 @@ from moc.errors import ProposalError
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detection.json"
 UTENSILS_YCB = ("ycb:030_fork", "ycb:031_spoon", "ycb:032_knife")
+# The previous default detector (words, hard 16 x 16 rg cells, size only): a baseline.
+PREVIOUS_COLOUR = "colour_16x16_hard"
+PREVIOUS_WEIGHTS = {
+    "bow_weight": 0.095,
+    "colour_weight": 0.855,
+    "chroma_weight": 0.0,
+    "size_weight": 0.05,
+    "width_weight": 0.0,
+    "radial_weight": 0.0,
+}
 
 _STATE: dict[str, Any] = {}
 
@@ -164,7 +176,8 @@ def _window(frame: Any, margin_px: int = 40, stride_px: int = 5) -> dict[str, An
 
 def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[str, Any]:
     """Render and describe one object's training, dev and test views (in a worker)."""
-    from moc.perception.detector import table_metres_per_px
+    from moc.perception.detector import PART_NAMES, table_metres_per_px
+    from moc.perception.features import colour_histogram, object_mask
     from moc.perception.proposals import single_object
     from moc.sim import views
 
@@ -190,18 +203,22 @@ def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[
         "second_look_recovered": {"dev": 0, "test": 0},  # ... proposed whole at the second
     }
     try:
-        parts: dict[str, tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]] = {}
+        parts: dict[str, dict[str, list[np.ndarray]]] = {}
         crops: list[tuple[np.ndarray, float]] = []
         intrinsics = views.workcell_intrinsics(cell)
 
         def add(split: str, view: views.ObjectView) -> None:
             # The robot knows each view's camera pose: the crop's scale on the table.
             scale = table_metres_per_px(view.table_T_camera, intrinsics, view.bbox_px)
-            counts, hist, lengths = det.describe_parts(view.crop, metres_per_px=scale)
-            parts.setdefault(split, ([], [], []))
-            parts[split][0].append(counts.astype(np.uint16))
-            parts[split][1].append(hist)
-            parts[split][2].append(lengths)
+            described = det.describe_parts(view.crop, metres_per_px=scale)
+            described["word_counts"] = described["word_counts"].astype(np.uint16)
+            # The previous default's hard 16 x 16 colour cells, for the baseline detector.
+            described[PREVIOUS_COLOUR] = colour_histogram(
+                view.crop, bins=16, mask=object_mask(view.crop)
+            )
+            rows = parts.setdefault(split, {name: [] for name in (*PART_NAMES, PREVIOUS_COLOUR)})
+            for name, part in described.items():
+                rows[name].append(part)
             out["sources"].add(view.box_source)
             if keep_crops and split == "test":
                 crops.append((view.crop, scale))
@@ -217,9 +234,7 @@ def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[
                             view.bbox_px.width_px,
                             view.bbox_px.height_px,
                         ),
-                        "counts": counts.astype(np.uint16),
-                        "colours": hist,
-                        "lengths_m": lengths,
+                        "parts": described,
                     }
                 )
 
@@ -311,10 +326,8 @@ def render_object(task: tuple[int, str, int, int, int, int, bool, str]) -> dict[
                         out["test_in_frame"].append(in_frame)
     finally:
         cell.remove_object(inst)
-    for split, (counts, hists, lengths) in parts.items():
-        out[f"{split}_counts"] = np.stack(counts)
-        out[f"{split}_colours"] = np.stack(hists)
-        out[f"{split}_lengths"] = np.stack(lengths)
+    for split, rows in parts.items():
+        out[f"{split}_parts"] = {name: np.stack(values) for name, values in rows.items()}
     out["test_crops"] = crops
     out["seconds"] = time.perf_counter() - t0
     if save_cache:
@@ -339,34 +352,101 @@ def evaluate(det: Any, vectors: np.ndarray, truth: list[str]) -> tuple[float, li
     return acc, preds
 
 
-def build(config: Any, data: list[dict[str, Any]], views_per_object: int | None) -> Any:
+def split_parts(
+    item: dict[str, Any], split: str, views_per_object: int | None, previous: bool = False
+) -> dict[str, np.ndarray]:
+    """An object's described parts of a split (the first views_per_object; previous: the
+    previous default detector's 16 x 16 hard colour cells as its colour part)."""
+    parts = {name: value[:views_per_object] for name, value in item[f"{split}_parts"].items()}
+    if previous:
+        parts["colour"] = parts[PREVIOUS_COLOUR]
+    del parts[PREVIOUS_COLOUR]
+    return parts
+
+
+def build(
+    config: Any, data: list[dict[str, Any]], views_per_object: int | None, previous: bool = False
+) -> Any:
     """A Detector with config holding every object's (first views_per_object) training views."""
     from moc.perception.detector import Detector
 
     det = Detector(config=config)
     for item in data:
-        if "train_counts" not in item:
+        if "train_parts" not in item:
             continue  # every training view failed its proposal: unknown, its queries miss
-        counts, cols, lengths = item["train_counts"], item["train_colours"], item["train_lengths"]
-        if views_per_object is not None:
-            counts, cols = counts[:views_per_object], cols[:views_per_object]
-            lengths = lengths[:views_per_object]
-        det.add_vectors(item["name"], det.combine(counts, cols, lengths))
+        det.add_vectors(
+            item["name"], det.combine(split_parts(item, "train", views_per_object, previous))
+        )
     return det
 
 
-def queries(det: Any, data: list[dict[str, Any]], split: str) -> tuple[np.ndarray, list[str]]:
+def queries(
+    det: Any, data: list[dict[str, Any]], split: str, previous: bool = False
+) -> tuple[np.ndarray, list[str]]:
     """Query vectors and true labels of a split."""
     vecs, truth = [], []
     for item in data:
-        if f"{split}_counts" in item:
-            vecs.append(
-                det.combine(
-                    item[f"{split}_counts"], item[f"{split}_colours"], item[f"{split}_lengths"]
-                )
-            )
-            truth += [item["name"]] * len(item[f"{split}_counts"])
+        if f"{split}_parts" in item:
+            parts = split_parts(item, split, None, previous)
+            vecs.append(det.combine(parts))
+            truth += [item["name"]] * len(parts["word_counts"])
     return np.concatenate(vecs), truth
+
+
+def ablation(
+    config: Any,
+    data: list[dict[str, Any]],
+    vpo: int | None,
+    previous: bool = False,
+    **weights: float,
+) -> float:
+    """Test top-1 given a box of config with some weights replaced (previous: 16 x 16 hard colour)."""
+    variant = replace(config, **weights)
+    if previous:
+        variant = replace(variant, colour_bins=16, colour_soft=False)
+    det = build(variant, data, vpo, previous)
+    return evaluate(det, *queries(det, data, "test", previous))[0]
+
+
+def block_similarities(
+    det: Any, data: list[dict[str, Any]], views_per_object: int | None, split: str
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """Per block, the similarity (queries, index rows) of a split's views to the index's.
+
+    With k = 1 a detector ranks by the largest weighted sum of these (combine scales each
+    block by the square root of its share), so block weights can be swept without
+    describing or indexing again. Also each row's and each query's object number.
+    """
+
+    def stacked(which: str, vpo: int | None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        blocks: dict[str, list[np.ndarray]] = {}
+        owner: list[int] = []
+        for number, item in enumerate(data):
+            if "train_parts" not in item or f"{which}_parts" not in item:
+                continue
+            for name, vectors in det.block_vectors(split_parts(item, which, vpo)).items():
+                blocks.setdefault(name, []).append(vectors)
+            owner += [number] * len(item[f"{which}_parts"]["word_counts"][:vpo])
+        return {name: np.concatenate(v) for name, v in blocks.items()}, np.array(owner)
+
+    rows, row_owner = stacked("train", views_per_object)
+    cols, query_owner = stacked(split, None)
+    sims = {name: cols[name] @ rows[name].T for name in rows}
+    return sims, row_owner, query_owner
+
+
+def weighted_top1(
+    sims: dict[str, np.ndarray],
+    shares: dict[str, float],
+    row_owner: np.ndarray,
+    query_owner: np.ndarray,
+) -> float:
+    """Top-1 of the nearest index row under block shares (block_similarities' output)."""
+    total = np.zeros_like(next(iter(sims.values())))
+    for name, share in shares.items():
+        if share > 0:
+            total += np.float32(share) * sims[name]
+    return float(np.mean(row_owner[np.argmax(total, axis=1)] == query_owner))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -386,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--large-positions",
         type=int,
-        default=3,
+        default=6,
         help="scan positions (x 8 gears) per object beyond the first 100",
     )
     parser.add_argument(
@@ -407,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.save_cache is not None:
         args.save_cache.mkdir(parents=True, exist_ok=True)
 
-    from moc.perception.detector import DetectorConfig
+    from moc.perception.detector import BLOCKS, Detector, DetectorConfig
     from moc.sim.procedural import procedural_category
 
     sizes = (10, 40) if args.quick else tuple(n for n in (10, 100, 1000) if n <= args.max_n)
@@ -472,24 +552,50 @@ def main(argv: list[str] | None = None) -> int:
     # N: large_positions x 8 views of every object), by the mean of those dev top-1s, so
     # one setting serves both the small and the large corpus.
     dev_sizes = sorted({full_n, max(sizes)})
-    sweep = []
-    for k in (1, 4):  # (k = 2 ranks as k = 1: two similarity-weighted votes never tie)
-        for w in (0.6, 0.7, 0.8, 0.9, 0.95):
-            for ws in (0.0, 0.05, 0.1, 0.15, 0.2):
-                cfg = DetectorConfig(k=k, colour_weight=w, size_weight=ws)
-                row: dict[str, Any] = {"k": k, "colour_weight": w, "size_weight": ws}
-                for n in dev_sizes:
-                    det = build(cfg, data[:n], None if n <= full_n else args.large_positions * 8)
-                    acc, _ = evaluate(det, *queries(det, data[:n], "dev"))
-                    row[f"dev_top1_n{n}"] = round(acc, 4)
-                row["dev_top1_mean"] = round(
-                    float(np.mean([row[f"dev_top1_n{n}"] for n in dev_sizes])), 4
-                )
-                sweep.append(row)
-    best = max(sweep, key=lambda s: s["dev_top1_mean"])
-    chosen = DetectorConfig(
-        k=best["k"], colour_weight=best["colour_weight"], size_weight=best["size_weight"]
-    )
+    defaults = DetectorConfig()
+    fields = [field for _, field in BLOCKS.values()]
+    dev_sims = {}
+    for n in dev_sizes:
+        vpo = None if n <= full_n else args.large_positions * 8
+        dev_sims[n] = block_similarities(Detector(config=defaults), data[:n], vpo, "dev")
+    sweep: list[dict[str, Any]] = []
+
+    def dev_score(weights: dict[str, float]) -> dict[str, Any]:
+        shares = replace(defaults, **weights).block_shares()
+        row: dict[str, Any] = {"k": 1, **weights}
+        for n in dev_sizes:
+            row[f"dev_top1_n{n}"] = round(
+                weighted_top1(dev_sims[n][0], shares, *dev_sims[n][1:]), 4
+            )
+        row["dev_top1_mean"] = round(float(np.mean([row[f"dev_top1_n{n}"] for n in dev_sizes])), 4)
+        sweep.append(row)
+        return row
+
+    # Coordinate search from the defaults: each block's weight x 0, 0.5, 1.5, 2 (0.05 when
+    # it is 0), kept when the mean dev top-1 rises; two passes over the blocks.
+    weights = {field: float(getattr(defaults, field)) for field in fields}
+    best = dev_score(weights)
+    for _ in range(2):
+        for field in fields:
+            current = weights[field]
+            options = [0.05] if current == 0 else [0.0, 0.5 * current, 1.5 * current, 2 * current]
+            for value in options:
+                trial = dev_score({**weights, field: round(value, 4)})
+                if trial["dev_top1_mean"] > best["dev_top1_mean"]:
+                    best, weights = trial, {**weights, field: round(value, 4)}
+    dev_sims.clear()  # ~3 GB at N = 1000
+    chosen = replace(defaults, **weights)
+    # k (votes among the k nearest views) with the real detector at the chosen weights.
+    for k in (4,):
+        row = {"k": k, **weights}
+        for n in dev_sizes:
+            vpo = None if n <= full_n else args.large_positions * 8
+            det = build(replace(chosen, k=k), data[:n], vpo)
+            row[f"dev_top1_n{n}"] = round(evaluate(det, *queries(det, data[:n], "dev"))[0], 4)
+        row["dev_top1_mean"] = round(float(np.mean([row[f"dev_top1_n{n}"] for n in dev_sizes])), 4)
+        sweep.append(row)
+        if row["dev_top1_mean"] > best["dev_top1_mean"]:
+            best, chosen = row, replace(chosen, k=k)
 
     # --- score on the test split
     rows = []
@@ -513,13 +619,16 @@ def main(argv: list[str] | None = None) -> int:
             if len(in_frame) == len(hits)
             else None
         )
-        colour_only = build(replace(chosen, colour_weight=1.0, size_weight=0.0), subset, vpo)
-        acc_col, _ = evaluate(colour_only, *queries(colour_only, subset, "test"))
-        bow_only = build(replace(chosen, colour_weight=0.0, size_weight=0.0), subset, vpo)
-        acc_bow, _ = evaluate(bow_only, *queries(bow_only, subset, "test"))
-        # The same crops without the size term (as when the camera's scale is unknown).
-        no_size = build(replace(chosen, size_weight=0.0), subset, vpo)
-        acc_no_size, _ = evaluate(no_size, *queries(no_size, subset, "test"))
+        off = {field: 0.0 for _, field in BLOCKS.values()}
+
+        acc_col = ablation(chosen, subset, vpo, **{**off, "colour_weight": 1.0})
+        acc_bow = ablation(chosen, subset, vpo, **{**off, "bow_weight": 1.0})
+        # The same crops without the metric blocks (as when the camera's scale is unknown).
+        acc_no_shape = ablation(
+            chosen, subset, vpo, size_weight=0.0, width_weight=0.0, radial_weight=0.0
+        )
+        # The previous default detector: words, hard 16 x 16 colour cells and size.
+        acc_previous = ablation(chosen, subset, vpo, True, **PREVIOUS_WEIGHTS)
         # Given a box, per kind of object: YCB or the procedural category.
         per_category: dict[str, list[int]] = {}
         for p, t in zip(preds, truth, strict=True):
@@ -556,7 +665,8 @@ def main(argv: list[str] | None = None) -> int:
             "spurious_proposals": sum(d["spurious"]["test"] for d in subset),
             "top1_colour_only": round(acc_col, 4),
             "top1_bow_only": round(acc_bow, 4),
-            "top1_without_size": round(acc_no_size, 4),
+            "top1_without_shape": round(acc_no_shape, 4),
+            "top1_previous_detector": round(acc_previous, 4),
             "top1_given_a_box_by_category": {
                 kind: {"top1": round(h / q, 4), "queries": q}
                 for kind, (h, q) in sorted(per_category.items())
@@ -607,8 +717,11 @@ def main(argv: list[str] | None = None) -> int:
         "train_views_per_object_n1000": (
             per_n[1000]["train_views_per_object"] if 1000 in per_n else None
         ),
-        "top1_without_size_given_a_box_n1000": (
-            per_n[1000]["top1_without_size"] if 1000 in per_n else None
+        "top1_without_shape_given_a_box_n1000": (
+            per_n[1000]["top1_without_shape"] if 1000 in per_n else None
+        ),
+        "top1_previous_detector_given_a_box_n1000": (
+            per_n[1000]["top1_previous_detector"] if 1000 in per_n else None
         ),
         "top1_given_a_box_n1000": per_n[1000]["top1_given_a_box"] if 1000 in per_n else None,
     }
@@ -629,9 +742,12 @@ def main(argv: list[str] | None = None) -> int:
             "chosen_on": "dev split (held-out views not in the test split): the mean of dev "
             f"top-1 at N = {' and '.join(str(n) for n in dev_sizes)}, each with the index that "
             "N is scored with (dev_sweep)",
-            "size_term": "mask principal lengths in metres: each crop's scale on the table from "
+            "shape_blocks": "mask principal lengths, width profile and radial histogram in "
+            "metres: each crop's scale on the table from "
             "its table_T_camera and the intrinsics (moc.perception.detector.table_metres_per_px), "
-            "for training and query crops alike; top1_without_size = size_weight 0",
+            "for training and query crops alike; top1_without_shape = those blocks off",
+            "previous_detector": "top1_previous_detector: the previous default (words, hard "
+            f"16 x 16 rg cells, size; weights {PREVIOUS_WEIGHTS}) on the same crops",
             "vocabulary": "shipped generic vocabulary (moc/assets/vocabulary), never retrained",
             "objects": {
                 "ycb": sum(n.startswith("ycb:") for n in names),
@@ -685,10 +801,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['top1_colour_only']:>6.3f} {r['top1_bow_only']:>6.3f} {r['latency_p50_ms']:>7.1f} "
             f"{r['latency_p95_ms']:>7.1f} {r['knn_p50_ms']:>8.2f}"
         )
-    print(
-        f"chosen: k={chosen.k} colour_weight={chosen.colour_weight} "
-        f"size_weight={chosen.size_weight} (dev top1 {json.dumps(best)})"
-    )
+    print(f"chosen: k={chosen.k} {json.dumps(chosen.block_shares())} (dev top1 {json.dumps(best)})")
     print(f"utensils (N={full_n}): top1 {utensil_acc:.3f}; confusion {json.dumps(confusion)}")
     print(f"second looks (border-cut queries re-viewed): {json.dumps(second_looks)}")
     print(f"crop boxes: {', '.join(sources)}; wall {result['wall_time_s']} s -> {args.out}")

@@ -10,12 +10,16 @@ import pytest
 
 from moc.errors import ConfigError
 from moc.perception.detector import (
+    BLOCKS,
     Detector,
     DetectorConfig,
     mask_lengths_m,
     size_code,
 )
 from moc.perception.vocabulary import Vocabulary, load_default_vocabulary
+
+# The metric (shape) blocks off: words, colour and chroma only.
+NO_SHAPE = {"size_weight": 0.0, "width_weight": 0.0, "radial_weight": 0.0}
 
 
 def _object_texture(seed: int) -> np.ndarray:
@@ -132,21 +136,54 @@ def test_bad_input_gives_clear_errors(views: dict[str, list[np.ndarray]]) -> Non
         det.add_vectors("y", np.zeros((3, 10), np.float32))
     with pytest.raises(ConfigError, match="unknown object label 'nope'; known: obj0"):
         det.remove_object("nope")
-    with pytest.raises(ConfigError, match="colour_weight"):
-        DetectorConfig(colour_weight=1.5)
+    with pytest.raises(ConfigError, match="colour_weight must be a number >= 0"):
+        DetectorConfig(colour_weight=-0.5)
+    nothing = {field: 0.0 for _, field in BLOCKS.values()}
+    with pytest.raises(ConfigError, match="bow_weight, colour_weight, chroma_weight"):
+        DetectorConfig(**nothing)
+    with pytest.raises(ConfigError, match="missing: radial"):
+        det.combine(
+            {k: v for k, v in det.describe_parts(views["obj0"][0]).items() if k != "radial"}
+        )
+    with pytest.raises(ConfigError, match=r"part 'colour' must be \(1, 576\)"):
+        det.combine({**det.describe_parts(views["obj0"][0]), "colour": np.ones(256)})
     with pytest.raises(ConfigError, match="sqrt_l2"):
         DetectorConfig(bow_norm="tf")
 
 
 def test_vectors_are_unit_norm_and_weighted() -> None:
-    det = Detector(config=DetectorConfig(colour_weight=0.25, size_weight=0.2))
-    v = det.describe(_object_texture(1), metres_per_px=0.001)
+    config = DetectorConfig(
+        bow_weight=1.0,
+        colour_weight=1.0,
+        chroma_weight=0.0,
+        size_weight=1.0,
+        width_weight=0.5,
+        radial_weight=0.5,
+    )
+    assert config.block_shares() == {
+        "bow": 0.25,
+        "colour": 0.25,
+        "chroma": 0.0,
+        "size": 0.25,
+        "width": 0.125,
+        "radial": 0.125,
+    }
+    det = Detector(config=config)
+    parts = det.describe_parts(_object_texture(1), metres_per_px=0.001)
+    v = det.combine(parts)
     assert v.shape == (det.dim,) and v.dtype == np.float32
     assert float(np.linalg.norm(v)) == pytest.approx(1.0, abs=1e-5)
-    colour_end = 1000 + det.config.colour_bins**2
-    assert float(np.linalg.norm(v[1000:colour_end]) ** 2) == pytest.approx(0.8 * 0.25, abs=1e-5)
-    assert float(np.linalg.norm(v[colour_end:]) ** 2) == pytest.approx(0.2, abs=1e-5)
-    assert math.isclose(float(v @ v), 1.0, abs_tol=1e-5)
+    # The vector is the blocks, each of unit norm, scaled by the square roots of the shares.
+    blocks = det.block_vectors(parts)
+    assert list(blocks) == list(BLOCKS)
+    for block in blocks.values():
+        assert float(np.linalg.norm(block[0])) == pytest.approx(1.0, abs=1e-5)
+    shares = config.block_shares()
+    expected = np.concatenate([math.sqrt(shares[name]) * blocks[name][0] for name in BLOCKS])
+    np.testing.assert_allclose(v, expected, atol=1e-6)
+    # Without a scale the metric blocks are zero: the squared norm is the rest's share.
+    unscaled = det.describe(_object_texture(1))
+    assert float(unscaled @ unscaled) == pytest.approx(0.5, abs=1e-5)
 
 
 def test_masking_keeps_the_objects_words_and_drops_the_tables() -> None:
@@ -163,7 +200,7 @@ def test_masking_keeps_the_objects_words_and_drops_the_tables() -> None:
         return crop
 
     def similarity(det: Detector) -> float:
-        counts = [det.describe_parts(on_table(seed))[0] for seed in (1, 2)]
+        counts = [det.describe_parts(on_table(seed))["word_counts"] for seed in (1, 2)]
         bow = [np.sqrt(c / c.sum()) for c in counts]
         return float(bow[0] @ bow[1])
 
@@ -173,8 +210,8 @@ def test_masking_keeps_the_objects_words_and_drops_the_tables() -> None:
     assert similarity(masked) > similarity(plain) + 0.05
     # What the mask kept: about the object's keypoints (90 x 120 px at a 5 px stride), not
     # the whole crop's.
-    kept = masked.describe_parts(on_table(1))[0].sum()
-    everything = plain.describe_parts(on_table(1))[0].sum()
+    kept = masked.describe_parts(on_table(1))["word_counts"].sum()
+    everything = plain.describe_parts(on_table(1))["word_counts"].sum()
     assert 18 * 24 <= kept < 0.6 * everything
     assert masked.cache_params()["mask_background"] == 1
     assert masked.cache_params() != plain.cache_params()
@@ -236,7 +273,7 @@ def test_same_looking_objects_of_different_size_are_told_apart_only_by_size() ->
     assert accuracy(Detector(), with_scale=True) == 1.0
     # Without the query's scale (or with the term off) the two are a coin toss.
     assert accuracy(Detector(), with_scale=False) <= 0.75
-    assert accuracy(Detector(config=DetectorConfig(size_weight=0.0)), with_scale=True) <= 0.75
+    assert accuracy(Detector(config=DetectorConfig(**NO_SHAPE)), with_scale=True) <= 0.75
 
 
 def test_unknown_scale_leaves_the_ranking_of_colour_and_words(
@@ -244,7 +281,7 @@ def test_unknown_scale_leaves_the_ranking_of_colour_and_words(
 ) -> None:
     """Without metres_per_px a query ranks objects exactly as a detector without size does."""
     sized = Detector()
-    plain = Detector(config=DetectorConfig(size_weight=0.0))
+    plain = Detector(config=DetectorConfig(**NO_SHAPE))
     for label in ("obj0", "obj1", "obj2"):
         sized.add_object(label, views[label][:6], metres_per_px=[0.001] * 6)
         plain.add_object(label, views[label][:6])
@@ -254,10 +291,67 @@ def test_unknown_scale_leaves_the_ranking_of_colour_and_words(
             assert [m.label for m in a] == [m.label for m in b]
             assert [m.votes for m in a] == [m.votes for m in b]
     v = sized.describe(views["obj0"][0])
-    assert float(v @ v) == pytest.approx(1.0 - sized.config.size_weight, abs=1e-5)
+    shares = sized.config.block_shares()
+    metric = shares["size"] + shares["width"] + shares["radial"]
+    assert float(v @ v) == pytest.approx(1.0 - metric, abs=1e-5)
     with pytest.raises(ConfigError, match="2 metres_per_px"):
         sized.add_object("obj9", views["obj0"][:3], metres_per_px=[0.001, 0.001])
     with pytest.raises(ConfigError, match="size_weight"):
-        DetectorConfig(size_weight=1.0)
+        DetectorConfig(size_weight=float("nan"))
     assert sized.cache_params()["size_weight"] == sized.config.size_weight
     assert sized.parts_params()["size_features"] == plain.parts_params()["size_features"]
+
+
+def _white_outline(kind: str, rng: np.random.Generator) -> np.ndarray:
+    """A plain white bar with a disc at one end ("end") or in its middle, turned at random.
+
+    Same colour, same area and about the same principal lengths: only the outline differs.
+    """
+    size = 220
+    crop = np.clip(rng.normal(110, 6, (size, size, 3)), 0, 255).astype(np.uint8)
+    mask = np.zeros((size, size), np.uint8)
+    cv2.rectangle(mask, (40, 104), (180, 115), 1, -1)
+    cv2.circle(mask, (150 if kind == "end" else 110, 110), 28, 1, -1)
+    centre = (110 + rng.uniform(-4, 4), 110 + rng.uniform(-4, 4))
+    turn = cv2.getRotationMatrix2D(centre, rng.uniform(0, 360), rng.uniform(0.97, 1.03))
+    turned = cv2.warpAffine(mask, turn, (size, size), flags=cv2.INTER_NEAREST) > 0
+    crop[turned] = (225, 225, 220)
+    return crop
+
+
+def test_one_colour_objects_of_one_size_are_told_apart_by_their_outline() -> None:
+    """Width profile: where along the object its width is, at any turn."""
+    kinds = ("end", "middle")
+
+    def accuracy(config: DetectorConfig) -> float:
+        rng = np.random.default_rng(0)
+        det = Detector(config=config)
+        for kind in kinds:
+            det.add_object(
+                kind, [_white_outline(kind, rng) for _ in range(8)], metres_per_px=[0.001] * 8
+            )
+        hits = [
+            det.predict(_white_outline(kind, rng), top=1, metres_per_px=0.001)[0].label == kind
+            for kind in kinds
+            for _ in range(8)
+        ]
+        return sum(hits) / len(hits)
+
+    assert accuracy(DetectorConfig()) == 1.0
+    assert accuracy(DetectorConfig(width_weight=0.0, radial_weight=0.0)) <= 0.8
+    # The width block alone: every view is nearer its own object's views than the other's.
+    det = Detector()
+    rng = np.random.default_rng(1)
+    width = {
+        kind: np.concatenate(
+            [
+                det.block_vectors(
+                    det.describe_parts(_white_outline(kind, rng), metres_per_px=0.001)
+                )["width"]
+                for _ in range(6)
+            ]
+        )
+        for kind in kinds
+    }
+    same = min(float((width[k] @ width[k].T).min()) for k in kinds)
+    assert same > float((width["end"] @ width["middle"].T).max()) + 0.1

@@ -1,4 +1,4 @@
-"""Dense SIFT and colour-histogram features: shapes, determinism, bad input."""
+"""Dense SIFT, colour and chroma histograms and outline descriptors: shapes, values, bad input."""
 
 from __future__ import annotations
 
@@ -7,12 +7,17 @@ import pytest
 
 from moc.errors import ConfigError
 from moc.perception.features import (
+    RADIAL_BINS,
+    RADIAL_MAX_M,
     SIFT_DIM,
+    chroma_histogram,
     colour_histogram,
     dense_keypoints,
     dense_sift,
     masked_centres,
     object_mask,
+    radial_histogram,
+    width_profile,
 )
 
 
@@ -128,3 +133,83 @@ def test_rg_histogram_ignores_brightness_unlike_crcb() -> None:
     assert rg_same > crcb_same
     with pytest.raises(ConfigError, match="valid choices: rg, crcb"):
         colour_histogram(rgb, space="hsv")
+
+
+def test_soft_colour_cells_share_a_colour_between_neighbours() -> None:
+    # r = 0.44 lies 0.08 cells past a cell centre of a 24-cell axis over [0, 0.75).
+    rgb = np.zeros((10, 10, 3), np.uint8)
+    rgb[:] = (110, 70, 70)  # r = 111 / 253, g = 71 / 253 (+1 per channel)
+    hard = colour_histogram(rgb, bins=24)
+    soft = colour_histogram(rgb, bins=24, soft=True)
+    assert hard.shape == soft.shape == (576,)
+    assert soft.sum() == pytest.approx(1.0) and np.count_nonzero(hard) == 1
+    # The soft histogram puts most weight in the hard cell and the rest in its neighbours.
+    assert int(np.argmax(soft)) == int(np.argmax(hard))
+    assert 1 < np.count_nonzero(soft) <= 4
+    # A slightly different red moves the hard cell but barely the soft histogram.
+    shifted = rgb.copy()
+    shifted[:] = (113, 70, 70)
+    assert float(np.sqrt(soft) @ np.sqrt(colour_histogram(shifted, bins=24, soft=True))) > 0.95
+    with pytest.raises(ConfigError, match="bins must be in"):
+        colour_histogram(rgb, bins=0)
+
+
+def test_chroma_separates_white_from_cream_and_ignores_the_table() -> None:
+    white = np.full((20, 20, 3), 235, np.uint8)
+    cream = white.copy()
+    cream[:] = (240, 225, 185)
+    grey = np.full((20, 20, 3), 120, np.uint8)
+    h_white, h_cream = chroma_histogram(white), chroma_histogram(cream)
+    assert h_white.shape == (16,) and h_white.sum() == pytest.approx(1.0)
+    assert int(np.argmax(h_white)) == 0 and int(np.argmax(h_cream)) >= 3
+    # White and grey have the same (zero) chroma; the mask keeps only the object's pixels.
+    assert float(h_white @ chroma_histogram(grey)) == pytest.approx(1.0)
+    scene = grey.copy()
+    scene[5:15, 5:15] = (240, 225, 185)
+    mask = np.zeros((20, 20), bool)
+    mask[5:15, 5:15] = True
+    assert float(chroma_histogram(scene, mask=mask) @ h_cream) == pytest.approx(1.0)
+    with pytest.raises(ConfigError, match="mask must be"):
+        chroma_histogram(scene, mask=mask[:-1])
+
+
+def _spoon_mask(turn_deg: float) -> np.ndarray:
+    """A 10 px wide handle 100 px long with a 30 px wide oval head, turned by turn_deg."""
+    import cv2
+
+    mask = np.zeros((200, 200), np.uint8)
+    cv2.rectangle(mask, (40, 95), (140, 104), 1, -1)
+    cv2.ellipse(mask, (150, 100), (20, 15), 0, 0, 360, 1, -1)
+    turn = cv2.getRotationMatrix2D((100, 100), turn_deg, 1.0)
+    return cv2.warpAffine(mask, turn, (200, 200), flags=cv2.INTER_NEAREST) > 0
+
+
+def test_width_profile_reads_an_outline_from_its_heavier_end_at_any_turn() -> None:
+    profile = width_profile(_spoon_mask(0.0))
+    assert profile.shape == (16,)
+    # The head (~30 px wide) comes first, the 10 px handle after it, whichever way it lies.
+    assert profile[1:4].mean() == pytest.approx(28.0, abs=4.0)
+    assert profile[8:15] == pytest.approx(np.full(7, 10.0), abs=1.5)
+    for turn in (37.0, 180.0, 250.0):
+        np.testing.assert_allclose(width_profile(_spoon_mask(turn)), profile, atol=3.0)
+    assert not width_profile(np.zeros((5, 5), bool)).any()
+    with pytest.raises(ConfigError, match="bins must be >= 2"):
+        width_profile(_spoon_mask(0.0), bins=1)
+
+
+def test_radial_histogram_of_a_disc_grows_with_the_area_in_metres() -> None:
+    import cv2
+
+    disc = np.zeros((120, 120), np.uint8)
+    cv2.circle(disc, (60, 60), 40, 1, -1)
+    # 40 px at 1 mm a pixel: a disc of radius 40 mm. Bins are RADIAL_MAX_M / RADIAL_BINS wide.
+    hist = radial_histogram(disc > 0, 0.001)
+    assert hist.shape == (RADIAL_BINS,) and hist.sum() == pytest.approx(1.0)
+    edge = int(0.040 / (RADIAL_MAX_M / RADIAL_BINS))  # the bin holding the rim
+    assert not hist[edge + 1 :].any() and hist[: edge + 1].all()
+    # A ring's share grows with its radius: area 2 pi r dr.
+    assert hist[1] < hist[3] < hist[5]
+    # The same disc seen at twice the metres per pixel is twice as large.
+    assert int(np.nonzero(radial_histogram(disc > 0, 0.002))[0].max()) > edge + 3
+    with pytest.raises(ConfigError, match="metres_per_px"):
+        radial_histogram(disc > 0, -1.0)

@@ -13,6 +13,7 @@ import pytest
 from moc.geometry import crane_pose
 from moc.model import BoundingBox, DetectorCache, ObjectModel
 from moc.perception.detector import Detector, Match, table_metres_per_px
+from moc.perception.features import CHROMA_BINS, PROFILE_BINS, RADIAL_BINS
 from moc.perception.registration import pixel_ray_table
 from moc.sim import views
 from moc.sim.robot import SimRobot
@@ -171,12 +172,17 @@ def test_model_cache_is_reused_only_when_every_part_setting_matches() -> None:
             ObjectModel, SimpleNamespace(detector=cache, crops=crop_objects, metadata=metadata)
         )
 
-    parts = {"word_counts": words, "colour": colours, "lengths_m": lengths}
+    parts = {
+        "word_counts": words,
+        "colour": colours,
+        "chroma": np.ones((2, CHROMA_BINS), dtype=np.float32),
+        "lengths_m": lengths,
+        "width_m": np.full((2, PROFILE_BINS), 0.02, dtype=np.float32),
+        "radial": np.ones((2, RADIAL_BINS), dtype=np.float32),
+    }
     fresh = dict(detector.parts_params())
     assert add_model_to_detector(detector, model(fresh, parts), label="cached") == 2
-    np.testing.assert_allclose(
-        detector.vectors("cached"), detector.combine(words, colours, lengths)
-    )
+    np.testing.assert_allclose(detector.vectors("cached"), detector.combine(parts))
     # Re-described from the crops, each at its camera's scale on the table.
     scale = table_metres_per_px(camera, intrinsics, box)
     assert scale == pytest.approx(0.4 / intrinsics.fx_px)
@@ -189,3 +195,9 @@ def test_model_cache_is_reused_only_when_every_part_setting_matches() -> None:
     no_size = {"word_counts": words, "colour": colours}
     add_model_to_detector(detector, model(old, no_size), label="old")
     np.testing.assert_allclose(detector.vectors("old"), described, atol=1e-6)
+    # One measured only sizes, not the outline (an older size_features): re-described too.
+    sizes_only = {**fresh, "size_features": "mask_axes_m_v1"}
+    add_model_to_detector(
+        detector, model(sizes_only, {**no_size, "lengths_m": lengths}), label="sizes"
+    )
+    np.testing.assert_allclose(detector.vectors("sizes"), described, atol=1e-6)

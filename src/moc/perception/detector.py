@@ -1,20 +1,20 @@
-"""Instance detector: dense SIFT bag of words + colour histogram + metric size, kNN over objects.
+"""Instance detector: dense SIFT bag of words, colour, chroma and metric shape, kNN over objects.
 
-Each crop becomes one vector: the word histogram of its dense SIFT descriptors under a fixed,
-generic vocabulary, its colour histogram and, when the camera's scale is known, a code of the
-object mask's size in metres, each normalised, weighted and concatenated, so the dot product
-of two vectors is (1 - s) · ((1 - w) · BoW cosine + w · colour cosine) + s · size kernel.
-Known objects are rows of one float32 matrix; a query is one BLAS matrix-vector product and a
-partial sort. Adding or removing an object only appends or deletes that object's rows:
-nothing is refit.
+Each crop becomes one vector of blocks, each normalised and weighted, so the dot product of
+two vectors is the weighted mean of the blocks' kernels: the word histogram of the crop's
+dense SIFT descriptors under a fixed, generic vocabulary; a soft rg-chromaticity histogram;
+a CIELAB chroma histogram; and, when the camera's scale is known, the object mask's size,
+width profile and radial histogram in metres. Known objects are rows of one float32 matrix;
+a query is one BLAS matrix-vector product and a partial sort. Adding or removing an object
+only appends or deletes that object's rows: nothing is refit.
 
-The size term: the robot knows table_T_camera for every scan crop and detection view, so a
-pixel's size on the table plane is known (table_metres_per_px) and the mask's principal
-lengths in metres cost nothing. They separate objects of one colour but different size (a
-white cup from a white plate, a teaspoon from a ladle). Where the scale is unknown (a photo
-from an unknown distance) the size block is zero and the term is simply off: the ranking is
-that of BoW + colour. (An index mixing objects with and without a scale favours, by up to
-size_weight, the ones with it when a query has one.)
+The metric blocks: the robot knows table_T_camera for every scan crop and detection view,
+so a pixel's size on the table plane is known (table_metres_per_px) and the mask's outline
+in metres costs nothing. It separates objects of one colour but different size or shape (a
+white cup from a white plate, a teaspoon from a fork). Where the scale is unknown (a photo
+from an unknown distance) those blocks are zero and simply off: the ranking is that of words
+and colour. (An index mixing objects with and without a scale favours, by up to the metric
+blocks' weight, the ones with it when a query has one.)
 """
 
 from __future__ import annotations
@@ -30,15 +30,20 @@ from moc.errors import ConfigError
 from moc.geometry import Pose
 from moc.model import BoundingBox
 from moc.perception.features import (
-    COLOUR_BINS,
+    CHROMA_BINS,
     COLOUR_SPACES,
+    PROFILE_BINS,
+    RADIAL_BINS,
     SIFT_BLUR_SIGMA_PX,
     SIFT_KEYPOINT_SIZE_PX,
     SIFT_STRIDE_PX,
     check_rgb,
+    chroma_histogram,
     colour_histogram,
     dense_sift,
     object_mask,
+    radial_histogram,
+    width_profile,
 )
 from moc.perception.registration import pixel_ray_table
 from moc.perception.vocabulary import Vocabulary, load_default_vocabulary
@@ -49,8 +54,22 @@ NORMS: tuple[str, ...] = ("sqrt_l2", "l2", "l1")
 # covering principal lengths from 4 mm to 0.8 m (a fork's width to a tray).
 SIZE_LOG_RANGE: tuple[float, float] = (math.log(0.004), math.log(0.8))
 SIZE_STEP_SIGMAS = 1.0
-# Bumped whenever what describe_parts measures as size changes (old caches re-described).
-SIZE_FEATURES = "mask_axes_m_v1"
+# Width-profile code: bumps over log(width / m) from 2 mm (a knife's edge) to 0.3 m.
+WIDTH_LOG_RANGE: tuple[float, float] = (math.log(0.002), math.log(0.3))
+# Bumped whenever what describe_parts measures as shape changes (old caches re-described).
+SIZE_FEATURES = "mask_axes_width_radial_m_v2"
+# What describe_parts returns, per crop: name -> shape. Metric parts are NaN without a scale.
+PART_NAMES: tuple[str, ...] = ("word_counts", "colour", "chroma", "lengths_m", "width_m", "radial")
+METRIC_PARTS: frozenset[str] = frozenset({"lengths_m", "width_m", "radial"})
+# Block of the vector -> (the part it encodes, the DetectorConfig field of its weight).
+BLOCKS: dict[str, tuple[str, str]] = {
+    "bow": ("word_counts", "bow_weight"),
+    "colour": ("colour", "colour_weight"),
+    "chroma": ("chroma", "chroma_weight"),
+    "size": ("lengths_m", "size_weight"),
+    "width": ("width_m", "width_weight"),
+    "radial": ("radial", "radial_weight"),
+}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,15 +80,28 @@ class DetectorConfig:
     # N = 1000 the nearest view alone ranked best on the dev split of
     # benchmarks/detection.py (k = 4: 0.877 vs 0.880; equal at N = 100).
     k: int = 1
-    # Share of the colour-histogram cosine in the BoW + colour similarity. At N = 100, 0.7
-    # won the dev split (masked, rg: 0.98 vs 0.94 colour only, 0.62 BoW only); among 1000
-    # objects many procedural ones share a texture style, BoW words tell them apart less
-    # than colour does, and 0.9 won the mean of the N = 100 and N = 1000 dev top-1
-    # (N = 1000 dev: 0.880 vs 0.850 at 0.7, both with the size term).
-    colour_weight: float = 0.9
+    # Relative weights of the blocks (normalised by their sum): each block's kernel counts
+    # in proportion. Chosen on the dev splits of benchmarks/detection.py at N = 100 and
+    # N = 1000 together (dev top-1 0.979 / 0.880 with the original's words + 16x16 colour
+    # only, 0.997 / 0.925 with these). Colour carries most: among 1000 objects many
+    # procedural ones share a texture style, and BoW words tell them apart less than
+    # colour does; the shape blocks break ties among one-colour objects (white mugs, steel
+    # spoons). Without a scale the metric blocks (size, width, radial) are zero.
+    bow_weight: float = 0.085
+    colour_weight: float = 0.66
+    chroma_weight: float = 0.10
+    # Small on purpose: an object moved to a new pose may rest on another face, and
+    # perspective and shadows change its outline, so shape only breaks near-ties.
+    size_weight: float = 0.03
+    width_weight: float = 0.04
+    radial_weight: float = 0.06
     bow_norm: str = "sqrt_l2"  # of the word counts: sqrt_l2 (Hellinger), l2 or l1
-    colour_norm: str = "sqrt_l2"
-    colour_bins: int = COLOUR_BINS
+    colour_norm: str = "sqrt_l2"  # of the colour and chroma histograms
+    # 24x24 soft (bilinear) cells: on the N = 1000 dev split colour alone scores 0.874 with
+    # these and 0.830 with the original's 16x16 hard cells (a colour near a cell edge no
+    # longer jumps cells when the light or the view shifts it).
+    colour_bins: int = 24
+    colour_soft: bool = True
     # rg chromaticity (brightness-invariant) or the original's Cr × Cb; see features.py.
     colour_space: str = "rg"
     sift_size_px: float = SIFT_KEYPOINT_SIZE_PX
@@ -81,14 +113,12 @@ class DetectorConfig:
     # Large crops are described on a wider grid with at most this many keypoints (None: no
     # cap): dense SIFT costs ~40 µs a keypoint, and a bowl's 200 px crop has 1444 at 5 px.
     max_keypoints: int | None = 600
-    # Share of the size kernel (mask principal lengths in metres) in the similarity; 0 = off.
-    # Small on purpose: an object moved to a new pose may rest on another face, and
-    # perspective and shadows change its outline, so size only breaks near-ties. 0.05 won
-    # the dev split (N = 1000 dev top-1 0.880 vs 0.862 without; 0.878 at 0.1, 0.85 at 0.2).
-    size_weight: float = 0.05
     # Width of the size kernel in log(length): 0.15 ≈ ±16 %, about the spread of one
     # object's lengths between views at 0.35-0.45 m (perspective of its top, mask dilation).
     size_sigma: float = 0.15
+    # Width of each width-profile slice's kernel in log(width): a slice's width moves more
+    # between views than the whole mask's lengths do.
+    width_sigma: float = 0.2
 
     def __post_init__(self) -> None:
         if self.k < 1:
@@ -97,12 +127,24 @@ class DetectorConfig:
             raise ConfigError(
                 f"DetectorConfig.max_keypoints must be >= 8 or None, got {self.max_keypoints}"
             )
-        if not 0.0 <= self.colour_weight <= 1.0:
-            raise ConfigError(f"colour_weight must be in [0, 1], got {self.colour_weight}")
-        if not 0.0 <= self.size_weight < 1.0:
-            raise ConfigError(f"size_weight must be in [0, 1), got {self.size_weight}")
-        if not 0.02 <= self.size_sigma <= 2.0:
-            raise ConfigError(f"size_sigma must be in [0.02, 2] (log units), got {self.size_sigma}")
+        weights = {field: getattr(self, field) for _, field in BLOCKS.values()}
+        for field, value in weights.items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"DetectorConfig.{field} must be a number >= 0, got {value}")
+        if sum(weights.values()) <= 0.0:
+            raise ConfigError(
+                f"at least one of DetectorConfig's weights ({', '.join(weights)}) must be > 0"
+            )
+        if not 1 <= self.colour_bins <= 256:
+            raise ConfigError(
+                f"DetectorConfig.colour_bins must be in [1, 256], got {self.colour_bins}"
+            )
+        for name in ("size_sigma", "width_sigma"):
+            if not 0.02 <= getattr(self, name) <= 2.0:
+                raise ConfigError(
+                    f"DetectorConfig.{name} must be in [0.02, 2] (log units), "
+                    f"got {getattr(self, name)}"
+                )
         if self.colour_space not in COLOUR_SPACES:
             raise ConfigError(
                 f"DetectorConfig.colour_space must be one of {', '.join(COLOUR_SPACES)}, "
@@ -114,6 +156,12 @@ class DetectorConfig:
                     f"DetectorConfig.{name} must be one of {', '.join(NORMS)}, "
                     f"got {getattr(self, name)!r}"
                 )
+
+    def block_shares(self) -> dict[str, float]:
+        """Each block's share of the similarity (the weights over their sum), by block name."""
+        weights = {block: float(getattr(self, field)) for block, (_, field) in BLOCKS.items()}
+        total = sum(weights.values())
+        return {block: w / total for block, w in weights.items()}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -162,38 +210,49 @@ def mask_lengths_m(mask: NDArray[np.bool_], metres_per_px: float) -> NDArray[np.
     return np.asarray(lengths, dtype=np.float32)
 
 
-def _size_centres(sigma: float) -> NDArray[np.float64]:
-    """Log-length centres of the size code's bumps for kernel width sigma."""
-    lo, hi = SIZE_LOG_RANGE
+def _log_centres(sigma: float, log_range: tuple[float, float]) -> NDArray[np.float64]:
+    """Log-value centres of a log code's bumps, SIZE_STEP_SIGMAS · sigma apart over log_range."""
+    lo, hi = log_range
     step = SIZE_STEP_SIGMAS * sigma
     return np.asarray(lo + step * np.arange(math.floor((hi - lo) / step) + 1))
 
 
 def size_code_dim(sigma: float) -> int:
     """Length of the size code for kernel width sigma (log units)."""
-    return 2 * len(_size_centres(sigma))
+    return 2 * len(_log_centres(sigma, SIZE_LOG_RANGE))
+
+
+def log_code(
+    values: NDArray[np.floating], sigma: float, log_range: tuple[float, float]
+) -> NDArray[np.float32]:
+    """Unit-norm codes (n, c·G) of positive values (n, c); rows with a NaN (unknown) are zero.
+
+    Each value's log (clipped to log_range) becomes G Gaussian bumps of width sigma (unit
+    norm), the c are concatenated and scaled by 1/sqrt(c), so the dot product of two codes
+    is about the mean over the c columns of exp(-(Δ log value)² / (4 sigma²)): 1 for equal
+    values, ~0.8 at one sigma apart, ~0 at twice the value.
+    """
+    data = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    lo, hi = log_range
+    centres = _log_centres(sigma, log_range)
+    columns = data.shape[1]
+    known = np.all(np.isfinite(data), axis=1)
+    out = np.zeros((len(data), columns * len(centres)), dtype=np.float32)
+    if known.any():
+        logs = np.clip(np.log(np.maximum(data[known], math.exp(lo))), lo, hi)  # (m, c)
+        bumps = np.exp(-0.5 * ((logs[:, :, None] - centres[None, None, :]) / sigma) ** 2)
+        bumps /= np.linalg.norm(bumps, axis=2, keepdims=True) * math.sqrt(columns)
+        out[known] = bumps.reshape(len(logs), -1)
+    return out
 
 
 def size_code(lengths_m: NDArray[np.floating], sigma: float) -> NDArray[np.float32]:
     """Unit-norm size codes (n, 2G) of principal lengths (n, 2) m; NaN rows (unknown) are zero.
 
-    Each length's log becomes G Gaussian bumps of width sigma (unit norm), the two are
-    concatenated and scaled by 1/sqrt(2), so the dot product of two codes is about the mean
-    over the two lengths of exp(-(Δ log length)² / (4 sigma²)): 1 for the same size, ~0.8 at
-    one sigma apart, ~0 at twice the size. (The product kernel over both lengths measured
-    no better on the dev split of benchmarks/detection.py at G² instead of 2G dimensions.)
+    log_code over 4 mm to 0.8 m. (The product kernel over both lengths measured no better
+    on the dev split of benchmarks/detection.py at G² instead of 2G dimensions.)
     """
-    lengths = np.atleast_2d(np.asarray(lengths_m, dtype=np.float64))
-    lo, hi = SIZE_LOG_RANGE
-    centres = _size_centres(sigma)
-    known = np.all(np.isfinite(lengths), axis=1) & np.all(lengths > 0, axis=1)
-    out = np.zeros((len(lengths), 2 * len(centres)), dtype=np.float32)
-    if known.any():
-        logs = np.clip(np.log(lengths[known]), lo, hi)  # (m, 2)
-        bumps = np.exp(-0.5 * ((logs[:, :, None] - centres[None, None, :]) / sigma) ** 2)
-        bumps /= np.linalg.norm(bumps, axis=2, keepdims=True) * math.sqrt(2.0)
-        out[known] = bumps.reshape(len(logs), -1)
-    return out
+    return log_code(lengths_m, sigma, SIZE_LOG_RANGE)
 
 
 def _normalise(rows: NDArray[np.float32], how: str) -> NDArray[np.float32]:
@@ -219,8 +278,27 @@ class Detector:
         """A detector with no objects; vocabulary defaults to the shipped generic one."""
         self.vocabulary = vocabulary if vocabulary is not None else load_default_vocabulary()
         self.config = config or DetectorConfig()
-        self._size_dim = size_code_dim(self.config.size_sigma)
-        self.dim = self.vocabulary.size + self.config.colour_bins**2 + self._size_dim
+        cfg = self.config
+        width_bumps = len(_log_centres(cfg.width_sigma, WIDTH_LOG_RANGE))
+        # Block name -> its length in the vector, in BLOCKS order.
+        self._block_dims = {
+            "bow": self.vocabulary.size,
+            "colour": cfg.colour_bins**2,
+            "chroma": CHROMA_BINS,
+            "size": size_code_dim(cfg.size_sigma),
+            "width": PROFILE_BINS * width_bumps,
+            "radial": RADIAL_BINS,
+        }
+        # What each part holds per crop (describe_parts), to check combine's input.
+        self._part_dims = {
+            "word_counts": self.vocabulary.size,
+            "colour": cfg.colour_bins**2,
+            "chroma": CHROMA_BINS,
+            "lengths_m": 2,
+            "width_m": PROFILE_BINS,
+            "radial": RADIAL_BINS,
+        }
+        self.dim = sum(self._block_dims.values())
         self._rows = np.zeros((0, self.dim), dtype=np.float32)  # capacity grows by doubling
         self._row_label = np.zeros(0, dtype=np.int32)
         self._n = 0
@@ -239,11 +317,13 @@ class Detector:
 
     def describe_parts(
         self, rgb: NDArray[np.uint8], *, metres_per_px: float | None = None
-    ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
-        """(word counts (K,), colour histogram (B*B,), mask lengths (2,) m) of an RGB crop.
+    ) -> dict[str, NDArray[np.float32]]:
+        """The parts (PART_NAMES -> 1-D array) of an RGB crop (H, W, 3) uint8.
 
-        rgb is (H, W, 3) uint8; metres_per_px is the crop's scale on the table
-        (table_metres_per_px), None when unknown: the lengths are then NaN.
+        word_counts (K,), colour (B*B,) and chroma (CHROMA_BINS,) histograms; the mask's
+        principal lengths_m (2,), width profile width_m (PROFILE_BINS,) and radial histogram
+        (RADIAL_BINS,) at the crop's scale on the table, metres_per_px
+        (table_metres_per_px); NaN when that is None (unknown).
         """
         image = check_rgb(rgb, "crop")
         cfg = self.config
@@ -261,62 +341,102 @@ class Detector:
                 f"crop of {image.shape[1]}x{image.shape[0]} px is too small for a "
                 f"{cfg.sift_size_px:g} px SIFT patch"
             )
-        colours = colour_histogram(image, bins=cfg.colour_bins, mask=mask, space=cfg.colour_space)
-        lengths = np.full(2, np.nan, dtype=np.float32)
+        parts = {
+            "word_counts": self.vocabulary.histogram(descriptors),
+            "colour": colour_histogram(
+                image,
+                bins=cfg.colour_bins,
+                mask=mask,
+                space=cfg.colour_space,
+                soft=cfg.colour_soft,
+            ),
+            "chroma": chroma_histogram(image, mask=mask),
+            "lengths_m": np.full(2, np.nan, dtype=np.float32),
+            "width_m": np.full(PROFILE_BINS, np.nan, dtype=np.float32),
+            "radial": np.full(RADIAL_BINS, np.nan, dtype=np.float32),
+        }
         if metres_per_px is not None:
             # The unmasked detector has no outline: the crop box stands in for it.
             outline = mask if mask is not None else np.ones(image.shape[:2], dtype=bool)
-            lengths = mask_lengths_m(outline, metres_per_px)
-        return self.vocabulary.histogram(descriptors), colours, lengths
+            parts["lengths_m"] = mask_lengths_m(outline, metres_per_px)
+            parts["width_m"] = width_profile(outline) * np.float32(metres_per_px)
+            parts["radial"] = radial_histogram(outline, metres_per_px)
+        return {name: np.asarray(parts[name], dtype=np.float32) for name in PART_NAMES}
 
-    def combine(
-        self,
-        word_counts: NDArray[np.floating],
-        colours: NDArray[np.floating],
-        lengths_m: NDArray[np.floating] | None = None,
-    ) -> NDArray[np.float32]:
-        """Detector vectors (n, D) (or (D,)) from word counts (n, K), colours (n, B*B), lengths.
+    def combine(self, parts: Mapping[str, NDArray[np.floating]]) -> NDArray[np.float32]:
+        """Detector vectors (n, D) (or (D,) from 1-D parts) from describe_parts' parts.
 
-        lengths_m (n, 2) are describe_parts' mask lengths; None or NaN rows (scale unknown)
-        leave the size block zero.
+        parts maps every name in PART_NAMES to (n, part length) arrays (stacked crops); NaN
+        rows of a metric part (scale unknown) leave that block zero.
         """
-        counts = np.asarray(word_counts, dtype=np.float32)
-        hist = np.asarray(colours, dtype=np.float32)
-        single = counts.ndim == 1
-        counts, hist = np.atleast_2d(counts), np.atleast_2d(hist)
-        if lengths_m is None:
-            lengths = np.full((len(counts), 2), np.nan)
-        else:
-            lengths = np.atleast_2d(np.asarray(lengths_m, dtype=np.float64))
-        k_words, bins2 = self.vocabulary.size, self.config.colour_bins**2
-        if (
-            counts.shape[1] != k_words
-            or hist.shape[1] != bins2
-            or lengths.shape[1] != 2
-            or not len(counts) == len(hist) == len(lengths)
-        ):
-            raise ConfigError(
-                f"combine needs word counts (n, {k_words}), colours (n, {bins2}) and lengths "
-                f"(n, 2), got {counts.shape}, {hist.shape} and {lengths.shape}"
-            )
-        cfg = self.config
-        w, ws = cfg.colour_weight, cfg.size_weight
-        out = np.empty((len(counts), self.dim), dtype=np.float32)
-        out[:, :k_words] = np.sqrt((1.0 - ws) * (1.0 - w)) * _normalise(counts, cfg.bow_norm)
-        end = k_words + bins2
-        out[:, k_words:end] = np.sqrt((1.0 - ws) * w) * _normalise(hist, cfg.colour_norm)
-        out[:, end:] = np.sqrt(ws) * size_code(lengths, cfg.size_sigma)
+        arrays = self._check_parts(parts)
+        n = len(arrays["word_counts"])
+        single = np.asarray(parts["word_counts"]).ndim == 1
+        blocks = self._blocks(arrays)
+        shares = self.config.block_shares()
+        out = np.empty((n, self.dim), dtype=np.float32)
+        start = 0
+        for block, width in self._block_dims.items():
+            out[:, start : start + width] = np.sqrt(shares[block]) * blocks[block]
+            start += width
         return out[0] if single else out
+
+    def block_vectors(
+        self, parts: Mapping[str, NDArray[np.floating]]
+    ) -> dict[str, NDArray[np.float32]]:
+        """Each block's unweighted vectors (n, block length) of parts, by block name (BLOCKS).
+
+        Unit norm per row (zero where the block is off, e.g. metric blocks without a scale);
+        combine concatenates them scaled by the square roots of block_shares, so a
+        benchmark can weigh blocks' similarities without describing the crops again.
+        """
+        return self._blocks(self._check_parts(parts))
+
+    def _check_parts(
+        self, parts: Mapping[str, NDArray[np.floating]]
+    ) -> dict[str, NDArray[np.float32]]:
+        """parts as (n, part length) float32 arrays, every name present and every shape right."""
+        missing = [name for name in PART_NAMES if name not in parts]
+        if missing:
+            raise ConfigError(
+                f"combine needs the parts {', '.join(PART_NAMES)}; missing: {', '.join(missing)}"
+            )
+        arrays = {
+            name: np.atleast_2d(np.asarray(parts[name], dtype=np.float32)) for name in PART_NAMES
+        }
+        n = len(arrays["word_counts"])
+        for name, array in arrays.items():
+            if array.ndim != 2 or array.shape != (n, self._part_dims[name]):
+                raise ConfigError(
+                    f"combine: part {name!r} must be ({n}, {self._part_dims[name]}), "
+                    f"got {array.shape}"
+                )
+        return arrays
+
+    def _blocks(self, arrays: Mapping[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
+        """The unit-norm block vectors of checked parts."""
+        cfg = self.config
+        radial = arrays["radial"]
+        unknown = ~np.all(np.isfinite(radial), axis=1)
+        return {
+            "bow": _normalise(arrays["word_counts"], cfg.bow_norm),
+            "colour": _normalise(arrays["colour"], cfg.colour_norm),
+            "chroma": _normalise(arrays["chroma"], cfg.colour_norm),
+            "size": size_code(arrays["lengths_m"], cfg.size_sigma),
+            "width": log_code(arrays["width_m"], cfg.width_sigma, WIDTH_LOG_RANGE),
+            "radial": _normalise(np.where(unknown[:, None], 0.0, radial), cfg.colour_norm),
+        }
 
     def describe(
         self, rgb: NDArray[np.uint8], *, metres_per_px: float | None = None
     ) -> NDArray[np.float32]:
         """The detector vector (D,) float32 of an RGB crop (H, W, 3) uint8.
 
-        Unit L2 norm when metres_per_px is given, sqrt(1 - size_weight) without it.
+        Unit L2 norm when metres_per_px is given; without it the metric blocks are zero and
+        the squared norm is the other blocks' share.
         """
         vector: NDArray[np.float32] = self.combine(
-            *self.describe_parts(rgb, metres_per_px=metres_per_px)
+            self.describe_parts(rgb, metres_per_px=metres_per_px)
         )
         return vector
 
@@ -407,7 +527,7 @@ class Detector:
         return rows.copy()
 
     def parts_params(self) -> dict[str, str | float | int]:
-        """What cached word counts, colour histograms and mask lengths (describe_parts) depend on.
+        """What cached parts (describe_parts: words, histograms, mask outline) depend on.
 
         Parts cached under equal parts_params can be recombined (combine) under any
         weighting or size kernel; otherwise the crops must be described again.
@@ -417,6 +537,7 @@ class Detector:
             "vocabulary": self.vocabulary.fingerprint(),
             "words": self.vocabulary.size,
             "colour_bins": cfg.colour_bins,
+            "colour_soft": int(cfg.colour_soft),
             "colour_space": cfg.colour_space,
             "sift_size_px": cfg.sift_size_px,
             "sift_stride_px": cfg.sift_stride_px,
@@ -431,11 +552,11 @@ class Detector:
         cfg = self.config
         return {
             **self.parts_params(),
-            "colour_weight": cfg.colour_weight,
+            **{field: float(getattr(cfg, field)) for _, field in BLOCKS.values()},
             "bow_norm": cfg.bow_norm,
             "colour_norm": cfg.colour_norm,
-            "size_weight": cfg.size_weight,
             "size_sigma": cfg.size_sigma,
+            "width_sigma": cfg.width_sigma,
         }
 
     # ------------------------------------------------------------------ queries

@@ -1,4 +1,4 @@
-"""Local and global image features for instance detection: dense SIFT and a colour histogram.
+"""Features for instance detection: dense SIFT, colour and chroma histograms, outline shape.
 
 Parameters follow the original system (REFERENCE.md "Detection"): SIFT descriptors on a dense
 grid, keypoint size 10 px, stride 5 px, over a grey image blurred with σ = 1 px; a 16×16
@@ -11,6 +11,11 @@ other bins (benchmarks/detection.py dev split: colour-only top-1 0.82 -> 0.94 at
 Both can be restricted to an object mask (`object_mask`): a proposal box around a thin or
 round object is mostly table, and the table's words and its grey centre bins are common to
 every object, so counting them only dilutes the similarity between two views of one object.
+
+The mask's outline gives two turn-invariant shape descriptors (`width_profile` along the
+major axis, `radial_histogram` of distances from the centroid in metres), and a CIELAB chroma
+histogram separates the near-grey colours that chromaticity lumps together: among 1000
+objects many are plain white ceramic or brushed metal.
 """
 
 from __future__ import annotations
@@ -30,7 +35,14 @@ SIFT_DIM = 128
 # layer): the descriptor window in image pixels is the same as at full resolution, a 10 px
 # keypoint is where SIFT's own detector would put it (octave 1), and it is 3.5x faster here.
 _SIFT_OCTAVE = 1
-COLOUR_BINS = 16  # per chroma axis: the histogram has COLOUR_BINS**2 cells
+COLOUR_BINS = 16  # per chroma axis: the histogram has COLOUR_BINS**2 cells (the original's)
+# CIELAB chroma histogram: CHROMA_BINS cells over 0..CHROMA_MAX (OpenCV's 8-bit a, b units).
+CHROMA_BINS = 16
+CHROMA_MAX = 80.0
+# Outline descriptors: slices of the width profile, distance bins of the radial histogram.
+PROFILE_BINS = 16
+RADIAL_BINS = 24
+RADIAL_MAX_M = 0.16
 COLOUR_SPACES: tuple[str, ...] = ("rg", "crcb")
 # rg chromaticity bins span [0, RG_RANGE) per axis; larger r or g (saturated red or green)
 # falls in the last bin. Grey sits at (1/3, 1/3).
@@ -177,40 +189,140 @@ def colour_histogram(
     bins: int = COLOUR_BINS,
     mask: NDArray[np.bool_] | None = None,
     space: str = "rg",
+    soft: bool = False,
 ) -> NDArray[np.float32]:
     """Normalised (sum 1) colour histogram (bins*bins,) float32 of the mask's pixels.
 
     space "rg": r × g chromaticity, r major; "crcb": Cr × Cb, Cr major (the original's).
     mask (H, W) bool selects the pixels (None or an all-False mask: every pixel).
+    soft: each pixel is shared bilinearly between the four cells around its colour, so a
+    colour near a cell edge does not jump cells when the light or the view shifts it.
     """
     image = check_rgb(rgb)
-    if bins < 1 or 256 % bins:
-        raise ConfigError(f"bins must divide 256, got {bins}")
-    if space == "rg":
-        # +1 per channel keeps black pixels defined (they land on grey, like the table's
-        # shadows) instead of dividing by zero.
-        values = image.astype(np.float32) + 1.0
-        total = values.sum(axis=2)
-        scale = bins / RG_RANGE
-        r = np.minimum((values[..., 0] / total * scale).astype(np.int64), bins - 1)
-        g = np.minimum((values[..., 1] / total * scale).astype(np.int64), bins - 1)
-        cells = r * bins + g  # (H, W)
-    elif space == "crcb":
-        ycrcb = cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb)
-        shift = int(np.log2(256 // bins))
-        cr = ycrcb[..., 1].astype(np.int64) >> shift
-        cb = ycrcb[..., 2].astype(np.int64) >> shift
-        cells = cr * bins + cb  # (H, W)
-    else:
+    if not 1 <= bins <= 256:
+        raise ConfigError(f"bins must be in [1, 256], got {bins}")
+    if space not in COLOUR_SPACES:
         raise ConfigError(
             f"unknown colour space {space!r}; valid choices: {', '.join(COLOUR_SPACES)}"
         )
-    if mask is not None:
-        if mask.shape != image.shape[:2]:
-            raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
-        if mask.any():
-            cells = cells[mask]
-    counts = np.bincount(cells.ravel(), minlength=bins * bins).astype(np.float32)
+    if mask is not None and mask.shape != image.shape[:2]:
+        raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
+    pixels = image[mask] if mask is not None and mask.any() else image.reshape(-1, 3)
+    if space == "rg":
+        # +1 per channel keeps black pixels defined (they land on grey, like the table's
+        # shadows) instead of dividing by zero.
+        values = pixels.astype(np.float32) + 1.0
+        total = values.sum(axis=1)
+        scale = bins / RG_RANGE
+        x, y = values[:, 0] / total * scale, values[:, 1] / total * scale  # (N,) in cells
+    else:
+        ycrcb = cv2.cvtColor(pixels[None, :, :], cv2.COLOR_RGB2YCrCb)[0].astype(np.float32)
+        x, y = ycrcb[:, 1] * (bins / 256.0), ycrcb[:, 2] * (bins / 256.0)
+    if soft:
+        counts = _bilinear_counts(x - 0.5, y - 0.5, bins)
+    else:
+        xi = np.minimum(x.astype(np.int64), bins - 1)
+        yi = np.minimum(y.astype(np.int64), bins - 1)
+        counts = np.bincount(xi * bins + yi, minlength=bins * bins).astype(np.float64)
+    return np.asarray(counts / counts.sum(), dtype=np.float32)
+
+
+def _bilinear_counts(
+    x: NDArray[np.floating], y: NDArray[np.floating], bins: int
+) -> NDArray[np.float64]:
+    """2-D histogram (bins*bins,) of points (x, y) in cell units, each split over 4 cells."""
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = x - x0, y - y0
+    counts = np.zeros(bins * bins, dtype=np.float64)
+    for dx, wx in ((0, 1.0 - fx), (1, fx)):
+        for dy, wy in ((0, 1.0 - fy), (1, fy)):
+            xi = np.clip(x0.astype(np.int64) + dx, 0, bins - 1)
+            yi = np.clip(y0.astype(np.int64) + dy, 0, bins - 1)
+            counts += np.bincount(xi * bins + yi, weights=wx * wy, minlength=bins * bins)
+    return counts
+
+
+def chroma_histogram(
+    rgb: NDArray[np.uint8],
+    *,
+    bins: int = CHROMA_BINS,
+    mask: NDArray[np.bool_] | None = None,
+) -> NDArray[np.float32]:
+    """Normalised (sum 1) histogram (bins,) float32 of the mask's CIELAB chroma, 0 to CHROMA_MAX.
+
+    Chroma is the distance from grey, sqrt(a² + b²): chromaticity histograms put white,
+    silver and pale tints in the one or two cells around grey, and this is what still
+    separates a white mug from a cream one.
+    """
+    image = check_rgb(rgb)
+    if bins < 1:
+        raise ConfigError(f"bins must be >= 1, got {bins}")
+    if mask is not None and mask.shape != image.shape[:2]:
+        raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
+    pixels = image[mask] if mask is not None and mask.any() else image.reshape(-1, 3)
+    lab = cv2.cvtColor(pixels[None, :, :], cv2.COLOR_RGB2LAB)[0].astype(np.float32)
+    chroma = np.hypot(lab[:, 1] - 128.0, lab[:, 2] - 128.0)
+    cells = np.minimum((chroma * (bins / CHROMA_MAX)).astype(np.int64), bins - 1)
+    counts = np.bincount(cells, minlength=bins).astype(np.float64)
+    return np.asarray(counts / counts.sum(), dtype=np.float32)
+
+
+def _principal_coordinates(
+    mask: NDArray[np.bool_],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Coordinates (N,), (N,) px of the mask's pixels along its major and minor axes."""
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return np.zeros(0), np.zeros(0)
+    points = np.stack([cols, rows]).astype(np.float64)
+    offsets = points - points.mean(axis=1, keepdims=True)
+    if len(rows) < 2:
+        return offsets[0], offsets[1]
+    variances, axes = np.linalg.eigh(np.cov(points))
+    major = axes[:, int(np.argmax(variances))]
+    minor = np.array([-major[1], major[0]])
+    return major @ offsets, minor @ offsets
+
+
+def width_profile(mask: NDArray[np.bool_], *, bins: int = PROFILE_BINS) -> NDArray[np.float32]:
+    """The mask's width (bins,) px in equal slices along its major axis, heavier half first.
+
+    A turn-invariant outline: a fork's tines and handle, a mug's handle against its body.
+    The axis has no sign, so the profile is read from the end whose half holds more pixels.
+    """
+    if bins < 2:
+        raise ConfigError(f"bins must be >= 2, got {bins}")
+    along, _ = _principal_coordinates(mask)
+    if len(along) == 0:
+        return np.zeros(bins, dtype=np.float32)
+    lo, hi = float(along.min()) - 0.5, float(along.max()) + 0.5
+    counts = np.histogram(along, bins=bins, range=(lo, hi))[0].astype(np.float64)
+    widths = counts / ((hi - lo) / bins)
+    if counts[: bins // 2].sum() < counts[bins - bins // 2 :].sum():
+        widths = widths[::-1]
+    return np.asarray(widths, dtype=np.float32)
+
+
+def radial_histogram(
+    mask: NDArray[np.bool_],
+    metres_per_px: float,
+    *,
+    bins: int = RADIAL_BINS,
+    max_m: float = RADIAL_MAX_M,
+) -> NDArray[np.float32]:
+    """Share (bins,) of the mask's pixels at each distance 0..max_m from its centroid, in metres.
+
+    Turn-invariant and metric: a disc of radius r fills the bins below r in proportion to
+    their area, a handle or a spout adds a bump farther out. Farther pixels land in the last bin.
+    """
+    if not metres_per_px > 0.0 or not np.isfinite(metres_per_px):
+        raise ConfigError(f"metres_per_px must be a finite number > 0, got {metres_per_px}")
+    along, across = _principal_coordinates(mask)
+    if len(along) == 0:
+        return np.zeros(bins, dtype=np.float32)
+    radius_m = np.hypot(along, across) * metres_per_px
+    cells = np.minimum((radius_m * (bins / max_m)).astype(np.int64), bins - 1)
+    counts = np.bincount(cells, minlength=bins).astype(np.float64)
     return np.asarray(counts / counts.sum(), dtype=np.float32)
 
 

@@ -17,7 +17,7 @@ from moc.model import (
     ObjectModel,
     PhaseTime,
 )
-from moc.perception.detector import Detector, table_metres_per_px
+from moc.perception.detector import PART_NAMES, Detector, table_metres_per_px
 from moc.perception.grasps import propose_grasps
 from moc.perception.heightmap import accumulate_heightmap
 from moc.scan.basic import ScanData
@@ -55,33 +55,18 @@ def _depth(data: ScanData, config: BuildConfig) -> DepthData | None:
 
 
 def _detector_cache(data: ScanData, detector: Detector) -> DetectorCache:
-    counts = []
-    colours = []
-    lengths = []
+    rows: dict[str, list[np.ndarray]] = {name: [] for name in PART_NAMES}
     for crop in data.crops:
         # Every scan crop was taken at a known table_T_camera: its scale on the table
-        # (calibrated surface height) gives the object's size in metres.
+        # (calibrated surface height) gives the object's size and outline in metres.
         scale = table_metres_per_px(
             crop.table_T_camera, data.intrinsics, crop.bbox_px, table_z_m=data.calibration.table_z_m
         )
-        c, h, m = detector.describe_parts(crop.rgb, metres_per_px=scale)
-        counts.append(c)
-        colours.append(h)
-        lengths.append(m)
-    word_counts = np.asarray(counts, dtype=np.float32)
-    colour_hist = np.asarray(colours, dtype=np.float32)
-    lengths_m = np.asarray(lengths, dtype=np.float32).reshape(len(lengths), 2)
-    vectors = detector.combine(word_counts, colour_hist, lengths_m)
+        for name, part in detector.describe_parts(crop.rgb, metres_per_px=scale).items():
+            rows[name].append(part)
+    parts = {name: np.asarray(rows[name], dtype=np.float32) for name in PART_NAMES}
     params: Mapping[str, JsonValue] = dict(detector.cache_params())
-    return DetectorCache(
-        arrays={
-            "vectors": vectors,
-            "word_counts": word_counts,
-            "colour": colour_hist,
-            "lengths_m": lengths_m,
-        },
-        params=params,
-    )
+    return DetectorCache(arrays={"vectors": detector.combine(parts), **parts}, params=params)
 
 
 def build_model(

@@ -11,7 +11,7 @@ import numpy as np
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import crane_pose
 from moc.model import BoundingBox, ObjectModel
-from moc.perception.detector import Detector, Match, table_metres_per_px
+from moc.perception.detector import PART_NAMES, Detector, Match, table_metres_per_px
 from moc.perception.proposals import border_sides, propose_objects
 from moc.perception.registration import pixel_ray_table
 from moc.robot import Robot
@@ -51,7 +51,7 @@ class Detection:
 def add_model_to_detector(detector: Detector, model: ObjectModel, *, label: str) -> int:
     """Add a model's crops under label, reusing its cached vectors when they are compatible.
 
-    Returns how many vectors were added. Cached word counts and colour histograms are
+    Returns how many vectors were added. Cached parts (words, histograms, outline) are
     recombined with this detector's settings when only the weighting differs; any other
     difference (vocabulary, colour space, masking, SIFT grid) means describing the crops again.
     """
@@ -59,11 +59,8 @@ def add_model_to_detector(detector: Detector, model: ObjectModel, *, label: str)
     params = dict(cache.params) if cache is not None else {}
     # Every setting the cached parts depend on must match; the weighting may differ.
     same_parts = all(params.get(key) == value for key, value in detector.parts_params().items())
-    parts = {"word_counts", "colour", "lengths_m"}
-    if cache is not None and same_parts and parts <= set(cache.arrays):
-        vectors = detector.combine(
-            cache.arrays["word_counts"], cache.arrays["colour"], cache.arrays["lengths_m"]
-        )
+    if cache is not None and same_parts and set(PART_NAMES) <= set(cache.arrays):
+        vectors = detector.combine({name: cache.arrays[name] for name in PART_NAMES})
         detector.add_vectors(label, vectors)
         return len(vectors)
     if not model.crops:
