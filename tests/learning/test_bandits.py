@@ -112,3 +112,17 @@ def test_bandits_are_seeded_and_bad_input_is_named() -> None:
         make_bandit("pcb", [0.5], prior_strength=-1.0)
     with pytest.raises(ConfigError, match=r"arm must be in \[0, 2\)"):
         make_bandit("ucb1", [0.5, 0.5]).update(2, success=True)
+
+
+def test_probably_good_ranks_by_posterior_mass_above_k_and_accepts_at_its_own_confidence() -> None:
+    bandit = make_bandit("probably-good", [0.5, 0.5, 0.8], prior_strength=1.0)
+    rule = bandit.rule
+    assert (rule.accept_probability, rule.epsilon) == (0.9, 0.0)
+    # Prior Beta(1.8, 1.2) has more mass above 0.7 than Beta(1.5, 1.5): arm 2 goes first.
+    assert bandit.choose() == 2
+    for pull in range(6):
+        assert bandit.outcome.state == "running", pull  # five straight successes: 0.88 < 0.9
+        bandit.update(2, success=True)
+    assert bandit.outcome.state == "accepted" and bandit.outcome.arm == 2
+    # A given rule overrides the method's own.
+    assert make_bandit("probably-good", [0.5], rule=StopRule()).rule == StopRule()

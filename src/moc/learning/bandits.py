@@ -82,6 +82,8 @@ class Bandit(ABC):
     name: ClassVar[str]
     # The original replaced an arm's prior pseudo-counts by its first real trial.
     replaces_prior: ClassVar[bool] = False
+    # The stopping rule used when none is given (the original's, unless a method has its own).
+    default_rule: ClassVar[StopRule] = StopRule()
 
     def __init__(
         self,
@@ -101,7 +103,7 @@ class Bandit(ABC):
             raise ConfigError("prior_mean values must be finite success rates in [0, 1]")
         if not (math.isfinite(prior_strength) and prior_strength >= 0.0):
             raise ConfigError(f"prior_strength must be a number >= 0, got {prior_strength}")
-        self.rule = rule or StopRule()
+        self.rule = rule or self.default_rule
         self.prior_successes = prior_strength * mean
         self.prior_failures = prior_strength * (1.0 - mean)
         self.successes = np.zeros(len(mean), dtype=np.int64)
@@ -317,12 +319,16 @@ class ProbablyGood(Bandit):
     """Good-arm identification by posterior: pull the arm most probably above k, P(μ > k).
 
     A Bayesian counterpart of HDoC-style good-arm rules (Kano et al. 2019): instead of the
-    best mean (PCB) it ranks arms by the posterior mass above the threshold the StopRule
-    tests, so a barely-tried arm with a high prior is not preferred to one that has shown
-    it clears k, and it recommends by the same probability when learning stops.
+    best mean (PCB) it ranks arms by the posterior mass above the threshold, so a
+    barely-tried arm with a high prior is not preferred to one that has shown it clears k,
+    and it recommends by the same probability when learning stops. Like those rules it
+    accepts at a confidence of its own, P(μ > k) ≥ 1 − δ with δ = 0.1 (six straight
+    successes, where the original's 0.7 or "near k" clause takes three and accepts a
+    μ = 0.6 grasp one time in five); benchmarks/bandits.py measures what that buys.
     """
 
     name = "probably-good"
+    default_rule = StopRule(accept_probability=0.9, epsilon=0.0)
 
     def _index(self) -> NDArray[np.float64]:
         alpha, beta = self.posterior()
@@ -347,4 +353,5 @@ def make_bandit(
     """A bandit of a registered algorithm; ConfigError lists the valid names."""
     if name not in BANDITS:
         raise ConfigError(f"unknown bandit algorithm {name!r}; valid choices: {', '.join(BANDITS)}")
+    # rule None: the algorithm's own default (the original's rule, or its own confidence).
     return BANDITS[name](prior_mean, prior_strength=prior_strength, rule=rule, seed=seed)
