@@ -131,7 +131,7 @@ def _grid(
 def object_frame(
     heightmap: HeightMap | DepthData, *, config: GraspConfig | None = None, fine: bool = False
 ) -> ObjectFrame:
-    """Centroid and principal axes of the cells higher than config.min_object_height_m.
+    """Centroid and principal axes of the largest patch of cells above min_object_height_m.
 
     fine=True uses a HeightMap's fine (1 mm) map: sub-degree axes where the 1 cm grid's
     rasterisation costs up to ~2° on a 14 × 5 cm rectangle.
@@ -145,7 +145,15 @@ def object_frame(
     else:
         grid, cell_m, origin = _grid(heightmap)
     with np.errstate(invalid="ignore"):
-        rows, cols = np.nonzero(np.isfinite(grid) & (grid > cfg.min_object_height_m))
+        above = np.isfinite(grid) & (grid > cfg.min_object_height_m)
+    # The object is the largest 8-connected patch of raised cells: range noise leaves
+    # single raised cells scattered over the table, which would drag the centroid and
+    # the axes (a 3 x 6 cm box measured 20 x 12 cm with them).
+    count, labels = cv2.connectedComponents(above.astype(np.uint8), connectivity=8)
+    if count > 2:
+        sizes = np.bincount(labels[above], minlength=count)
+        above = labels == int(np.argmax(sizes))
+    rows, cols = np.nonzero(above)
     if rows.size == 0:
         raise NoObjectError(
             f"the {grid.shape[0]}x{grid.shape[1]} height map has no cell higher than "

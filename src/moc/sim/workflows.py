@@ -163,7 +163,7 @@ def detect_in_sim(
         robot.workcell.close()
 
 
-def _servo_height_m(model: ObjectModel) -> float:
+def servo_height_m(model: ObjectModel) -> float:
     """The height of the template to servo with: among those the hand reaches and whose
     hand clears the object's top (the highest when the top is not known), the lowest that
     shows the whole object (moc.perception.registration.servo_template)."""
@@ -207,7 +207,7 @@ def localize_in_sim(
             model.registration,
             start_xy_m=start,
             yaw_rad=0.0,
-            height_m=_servo_height_m(model),
+            height_m=servo_height_m(model),
         )
         estimate = servo.table_T_object
         summary: dict[str, object] = {

@@ -1,0 +1,135 @@
+"""Pick and place in the simulator: a scanned box is localized, grasped, judged and put down."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from moc.errors import ConfigError
+from moc.geometry import Pose, crane_yaw
+from moc.model import ObjectModel
+from moc.perception.registration import registered_frame
+from moc.scan.basic import scan_object
+from moc.sim.robot import SimRobot
+from moc.sim.workcell import SimConfig
+from moc.sim.workflows import servo_height_m
+from moc.tasks.pick import PICK_OUTCOMES, PickConfig, axis_grasp, locate_and_pick, place
+
+# A textured 3.1 x 6.1 x 6.5 cm box (proc:box:6). A plain one-colour box is not localized:
+# its template is mostly table texture, which stays where the box was scanned.
+BOX = "proc:box:6"
+
+
+@pytest.fixture(scope="module")
+def scanned(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SimRobot, ObjectModel]]:
+    """One basic scan of the box, shared by the tests below."""
+    cache = tmp_path_factory.mktemp("pick_cache")
+    robot = SimRobot(SimConfig(cache_dir=str(cache)))
+    result = scan_object(
+        robot, BOX, kind="basic", seed=2, calibration_cache_dir=Path(cache) / "calibration"
+    )
+    # Simulator truth at scan time, only to score where the box ends up.
+    SCAN_POSE[BOX] = robot.workcell.object_pose(robot.operator.instance(BOX))
+    yield robot, result.model
+    robot.workcell.close()
+
+
+SCAN_POSE: dict[str, Pose] = {}
+
+
+def _true_registered(robot: SimRobot, model: ObjectModel, template: int) -> Pose:
+    """Where the model's registered frame truly is now (simulator truth, for scoring only)."""
+    now_T = robot.workcell.object_pose(robot.operator.instance(BOX))
+    return now_T @ SCAN_POSE[BOX].inverse() @ registered_frame(model.registration[template])
+
+
+@pytest.mark.slow
+def test_a_box_is_picked_and_placed_within_a_centimetre(
+    scanned: tuple[SimRobot, ObjectModel],
+) -> None:
+    robot, model = scanned
+    robot.operator.place_object(BOX, x_m=0.04, y_m=-0.10, yaw_rad=0.6)
+    # Detection's box centre is near the object, not on it: start the servo 2 cm off.
+    grasp = axis_grasp(model)  # across the narrow side, in the middle
+    picked, servo = locate_and_pick(
+        robot, model, start_xy_m=(0.055, -0.085), height_m=servo_height_m(model), grasp=grasp
+    )
+    assert servo is not None
+    assert picked.outcome == "success", picked.evidence
+    assert robot.workcell.held_object() == robot.operator.instance(BOX)
+    assert picked.evidence["lifted_width_m"] == pytest.approx(0.031, abs=0.004)
+    target = (-0.03, 0.12, -0.4)
+    seconds = place(
+        robot,
+        picked,
+        model=model,
+        servo_template_index=servo.registration.template_index,
+        x_m=target[0],
+        y_m=target[1],
+        yaw_rad=target[2],
+    )
+    assert seconds > 0 and robot.workcell.held_object() is None
+    now = _true_registered(robot, model, servo.registration.template_index)
+    assert math.dist(now.position_m[:2], target[:2]) < 0.01
+    # A box looks the same turned by 180°: yaw is judged modulo that.
+    yaw_error = (crane_yaw(now) - target[2] + math.pi / 2) % math.pi - math.pi / 2
+    assert abs(yaw_error) < math.radians(5)
+
+
+@pytest.mark.slow
+def test_self_labels_agree_with_the_simulator_on_scripted_grasps(
+    scanned: tuple[SimRobot, ObjectModel],
+) -> None:
+    """Scripted successes and failures: the robot's own verdict against the simulator's truth."""
+    robot, model = scanned
+    proposals = model.grasps.proposals
+    instance = robot.operator.instance(BOX)
+    centre = axis_grasp(model)
+    # The same grasp turned 90°: the fingers close along the 6.1 cm side, but only 1 cm of
+    # stroke past the 3.1 cm the box leaves them, so they land on its top or push it away.
+    along = replace(centre, theta_rad=centre.theta_rad + math.pi / 2)
+    # Shifted 5 cm off the box: the fingers close on air.
+    beside = replace(
+        centre,
+        x_m=centre.x_m + 0.05 * math.cos(centre.theta_rad + math.pi / 2),
+        y_m=centre.y_m + 0.05 * math.sin(centre.theta_rad + math.pi / 2),
+    )
+    cases = {
+        "good": (centre, PickConfig()),
+        # Fingertips stopping 8 cm above the table close over the 6.5 cm box top: nothing held.
+        "too_high": (centre, PickConfig(grasp_depth_m=1e-3, min_grasp_z_m=0.08)),
+        "beside": (beside, PickConfig()),
+        "along": (along, PickConfig()),
+        "proposal_0": (proposals[0], PickConfig()),
+    }
+    verdicts = {}
+    for name, (grasp, config) in cases.items():
+        robot.operator.place_object(BOX, x_m=0.0, y_m=0.05, yaw_rad=0.2)
+        picked, _ = locate_and_pick(
+            robot,
+            model,
+            start_xy_m=(0.0, 0.05),
+            height_m=servo_height_m(model),
+            grasp=grasp,
+            config=config,
+        )
+        assert picked.outcome in PICK_OUTCOMES
+        truly_held = robot.workcell.held_object() == instance and (
+            robot.workcell.object_pose(instance).position_m[2] > 0.05
+        )
+        verdicts[name] = (picked.success, truly_held, picked.outcome)
+        robot.open_gripper()
+        robot.operator.reset_object(BOX)
+    assert verdicts["good"][:2] == (True, True), verdicts
+    assert verdicts["too_high"][2] == verdicts["beside"][2] == "missed", verdicts
+    # Every verdict, success or not, agrees with the simulator.
+    assert all(said == truth for said, truth, _ in verdicts.values()), verdicts
+    assert len(proposals) > 0 and np.isfinite(proposals[0].score)
+    # Not a successful pick: nothing to place.
+    with pytest.raises(ConfigError, match="successful pick"):
+        place(robot, picked, model=model, servo_template_index=0, x_m=0.0, y_m=0.0, yaw_rad=0.0)
