@@ -9,7 +9,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from moc.errors import MocError
+from moc.errors import ConfigError, MocError
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -189,6 +189,49 @@ def _localize_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pick_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", required=True, type=Path, help="model folder of the object")
+    parser.add_argument("--object", help="object to put on the table (default: the model's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the placement")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _pick_run(args: argparse.Namespace) -> int:
+    from moc.sim.workflows import pick_in_sim
+
+    summary = pick_in_sim(model_path=args.model, object_name=args.object, seed=args.seed)
+    _print_summary(summary, as_json=args.json)
+    return 0 if summary["success"] else 1
+
+
+def _learn_args(parser: argparse.ArgumentParser) -> None:
+    from moc.learning import BANDITS
+
+    _pick_args(parser)
+    parser.add_argument(
+        "--algorithm", choices=sorted(BANDITS), default="probably-good", help="grasp bandit"
+    )
+    parser.add_argument("--budget", type=int, default=20, help="most grasp attempts to make")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _learn_run(args: argparse.Namespace) -> int:
+    from moc.sim.workflows import learn_in_sim
+
+    if args.budget < 1:
+        raise ConfigError(f"--budget must be >= 1, got {args.budget}")
+    summary = learn_in_sim(
+        model_path=args.model,
+        object_name=args.object,
+        algorithm=args.algorithm,
+        budget=args.budget,
+        seed=args.seed,
+        progress=_progress_printer(not args.quiet and not args.json),
+    )
+    _print_summary(summary, as_json=args.json)
+    return 0
+
+
 def _print_summary(summary: dict[str, object], *, as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=2, sort_keys=True))
@@ -227,6 +270,20 @@ COMMANDS: tuple[Command, ...] = (
         example="moc localize --model models/mug --seed 3",
         add_arguments=_localize_args,
         run=_localize_run,
+    ),
+    Command(
+        words=("pick",),
+        help="put an object at a random pose, find it and pick it with the model's best grasp",
+        example="moc pick --object ycb:025_mug --model models/mug --json",
+        add_arguments=_pick_args,
+        run=_pick_run,
+    ),
+    Command(
+        words=("learn",),
+        help="learn which grasp works by trying them (a bandit); attempts go into the model",
+        example="moc learn --object ycb:025_mug --model models/mug --algorithm pcb --budget 20",
+        add_arguments=_learn_args,
+        run=_learn_run,
     ),
     Command(
         words=("model", "validate"),

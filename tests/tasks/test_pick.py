@@ -12,13 +12,21 @@ import pytest
 
 from moc.errors import ConfigError
 from moc.geometry import Pose, crane_yaw
-from moc.model import ObjectModel
+from moc.model import ObjectModel, read_model, write_model
 from moc.perception.registration import registered_frame
 from moc.scan.basic import scan_object
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.sim.workflows import servo_height_m
-from moc.tasks.pick import PICK_OUTCOMES, PickConfig, axis_grasp, locate_and_pick, place
+from moc.tasks.learn import best_grasp_index, learn_grasps
+from moc.tasks.pick import (
+    PICK_OUTCOMES,
+    PickConfig,
+    PickResult,
+    axis_grasp,
+    locate_and_pick,
+    place,
+)
 
 # A textured 3.1 x 6.1 x 6.5 cm box (proc:box:6). A plain one-colour box is not localized:
 # its template is mostly table texture, which stays where the box was scanned.
@@ -133,3 +141,52 @@ def test_self_labels_agree_with_the_simulator_on_scripted_grasps(
     # Not a successful pick: nothing to place.
     with pytest.raises(ConfigError, match="successful pick"):
         place(robot, picked, model=model, servo_template_index=0, x_m=0.0, y_m=0.0, yaw_rad=0.0)
+
+
+@pytest.mark.slow
+def test_learning_records_every_attempt_and_resumes(
+    scanned: tuple[SimRobot, ObjectModel], tmp_path: Path
+) -> None:
+    robot, model = scanned
+    instance = robot.operator.instance(BOX)
+    robot.operator.place_object(BOX, x_m=0.02, y_m=0.0, yaw_rad=-0.3)
+    agree: list[bool] = []
+
+    def check(number: int, result: PickResult) -> None:
+        held = robot.workcell.held_object() == instance
+        agree.append(result.success == held)
+
+    first = learn_grasps(
+        robot,
+        robot.operator,
+        model,
+        object_name=BOX,
+        start_xy_m=(0.02, 0.0),
+        height_m=servo_height_m(model),
+        budget=4,
+        on_attempt=check,
+    )
+    assert first.attempts + first.not_localized == 4 or first.state != "budget"
+    assert all(agree) and len(agree) == first.attempts + first.not_localized
+    grasps = first.model.grasps
+    assert len(grasps.attempts) == first.attempts >= 1
+    assert all(a.evidence["outcome"] in PICK_OUTCOMES for a in grasps.attempts)
+    assert first.robot_time_s > 0 and first.human_time_s >= 0
+    tried = {a.grasp_index for a in grasps.attempts}
+    assert {e.grasp_index for e in grasps.estimates} == tried
+    # Written and read back, then resumed: the earlier attempts are replayed, not redone.
+    write_model(first.model, tmp_path / "box")
+    again = read_model(tmp_path / "box")
+    assert again.grasps.attempts == grasps.attempts
+    second = learn_grasps(
+        robot,
+        robot.operator,
+        again,
+        object_name=BOX,
+        start_xy_m=(0.02, 0.0),
+        height_m=servo_height_m(model),
+        budget=1,
+    )
+    assert second.model.grasps.attempts[: len(grasps.attempts)] == grasps.attempts
+    assert len(second.model.grasps.attempts) == len(grasps.attempts) + second.attempts
+    assert best_grasp_index(second.model) in range(len(model.grasps.proposals))

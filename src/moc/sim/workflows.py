@@ -1,4 +1,4 @@
-"""The command line's simulated jobs: scan an object, detect objects, localize one.
+"""The command line's simulated jobs: scan an object, detect objects, localize, pick, learn.
 
 The robot decides from its own sensors only; simulator ground truth is read here solely to
 report how well it did, and is labelled as truth in every summary.
@@ -23,6 +23,8 @@ from moc.scan.basic import scan_object
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
+from moc.tasks.learn import best_grasp_index, learn_grasps
+from moc.tasks.pick import PickResult, locate_and_pick
 from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
 from moc.tasks.servo import servo_to_object
 
@@ -180,6 +182,148 @@ def servo_height_m(model: ObjectModel) -> float:
     return safe[servo_template(safe)].height_m
 
 
+def _place_and_detect(
+    robot: SimRobot, model: ObjectModel, name: str, rng: np.random.Generator
+) -> tuple[float, float]:
+    """The operator puts name at a random pose; the robot finds it with the model's detector."""
+    (x, y, yaw) = _random_placements(1, rng, margin_m=0.05)[0]
+    robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+    detector = Detector()
+    add_model_to_detector(detector, model, label=model.metadata.name)
+    views = overhead_view_points(
+        (WORKSPACE.x_min_m, WORKSPACE.x_max_m), (WORKSPACE.y_min_m, WORKSPACE.y_max_m)
+    )
+    found = detect_objects(robot, detector, views)
+    if not found:
+        raise ConfigError(f"no object found on the table where {name} was put")
+    return found[0].xy_m
+
+
+def _grasp_summary(model: ObjectModel, index: int) -> dict[str, object]:
+    """A proposal as JSON: its index and model-frame (x, y, θ), score and learned estimate."""
+    grasp = model.grasps.proposals[index]
+    estimate = next((e for e in model.grasps.estimates if e.grasp_index == index), None)
+    return {
+        "index": index,
+        "x_m": round(grasp.x_m, 4),
+        "y_m": round(grasp.y_m, 4),
+        "theta_deg": round(math.degrees(grasp.theta_rad), 1),
+        "score": round(grasp.score, 3),
+        "learned": None
+        if estimate is None
+        else {
+            "successes": estimate.successes,
+            "failures": estimate.failures,
+            "mean": round(estimate.mean, 3),
+        },
+    }
+
+
+def pick_in_sim(
+    *, model_path: Path, object_name: str | None = None, seed: int = 0
+) -> dict[str, object]:
+    """Put the model's object at a random pose, find it, pick it with its best grasp, report.
+
+    The best grasp is the learned one if learning accepted one (moc.tasks.learn.best_grasp_index).
+    The robot's verdict comes from its sensors; the simulator's is reported beside it as truth.
+    """
+    model = read_model(Path(model_path))
+    if not model.registration or not model.grasps.proposals:
+        raise ConfigError(
+            f"model {model_path} needs registration crops and grasp proposals to pick"
+        )
+    name = object_name or _model_object(model)
+    robot = SimRobot(SimConfig(seed=seed))
+    try:
+        start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
+        index = best_grasp_index(model)
+        result, _ = locate_and_pick(
+            robot, model, start_xy_m=start, height_m=servo_height_m(model), grasp_index=index
+        )
+        instance = robot.operator.instance(name)
+        held = robot.workcell.held_object() == instance
+        return {
+            "object": name,
+            "model_id": model.metadata.id,
+            "success": result.success,
+            "outcome": result.outcome,
+            "attempts": 1,
+            "grasp": _grasp_summary(model, index),
+            "evidence": result.evidence,
+            "robot_time_s": round(robot.clock.now_s, 3),
+            "human_time_s": round(robot.operator.clock.now_s, 3),
+            "truth_held": held,
+            "truth_self_label_correct": held == result.success,
+        }
+    finally:
+        robot.workcell.close()
+
+
+def learn_in_sim(
+    *,
+    model_path: Path,
+    object_name: str | None = None,
+    algorithm: str = "probably-good",
+    budget: int = 20,
+    seed: int = 0,
+    progress: ProgressCallback | None = None,
+) -> dict[str, object]:
+    """Learn grasps on the model's object for up to budget attempts; write them into the model.
+
+    Earlier attempts in the model are replayed first (learning resumes); the model folder is
+    replaced atomically with the new attempts and estimates. Truth counts how often the
+    robot's verdict agreed with the simulator.
+    """
+    path = Path(model_path)
+    model = read_model(path)
+    if not model.registration or not model.grasps.proposals:
+        raise ConfigError(f"model {path} needs registration crops and grasp proposals to learn")
+    name = object_name or _model_object(model)
+    robot = SimRobot(SimConfig(seed=seed))
+    agreed: list[bool] = []
+    try:
+        start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
+        instance = robot.operator.instance(name)
+
+        def attempt(number: int, result: PickResult) -> None:
+            agreed.append((robot.workcell.held_object() == instance) == result.success)
+            if progress is not None:
+                progress("learn", number, budget)
+
+        learned = learn_grasps(
+            robot,
+            robot.operator,
+            model,
+            object_name=name,
+            start_xy_m=start,
+            height_m=servo_height_m(model),
+            algorithm=algorithm,
+            budget=budget,
+            seed=seed,
+            on_attempt=attempt,
+        )
+        write_model(learned.model, path, overwrite=True)
+        chosen = learned.chosen_index
+        grasp = chosen if chosen is not None else best_grasp_index(learned.model)
+        return {
+            "object": name,
+            "model_id": model.metadata.id,
+            "algorithm": algorithm,
+            "success": chosen is not None,
+            "state": learned.state,
+            "attempts": learned.attempts,
+            "successes": learned.successes,
+            "not_localized": learned.not_localized,
+            "attempts_in_model": len(learned.model.grasps.attempts),
+            "grasp": _grasp_summary(learned.model, grasp),
+            "robot_time_s": round(learned.robot_time_s, 3),
+            "human_time_s": round(learned.human_time_s, 3),
+            "truth_self_label_accuracy": round(sum(agreed) / len(agreed), 3) if agreed else None,
+        }
+    finally:
+        robot.workcell.close()
+
+
 def localize_in_sim(
     *, model_path: Path, object_name: str | None = None, seed: int = 0
 ) -> dict[str, object]:
@@ -188,20 +332,9 @@ def localize_in_sim(
     if not model.registration:
         raise ConfigError(f"model {model_path} has no registration crops to localize with")
     name = object_name or _model_object(model)
-    rng = np.random.default_rng(seed)
     robot = SimRobot(SimConfig(seed=seed))
     try:
-        (x, y, yaw) = _random_placements(1, rng, margin_m=0.05)[0]
-        robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
-        detector = Detector()
-        add_model_to_detector(detector, model, label=model.metadata.name)
-        views = overhead_view_points(
-            (WORKSPACE.x_min_m, WORKSPACE.x_max_m), (WORKSPACE.y_min_m, WORKSPACE.y_max_m)
-        )
-        found = detect_objects(robot, detector, views)
-        if not found:
-            raise ConfigError(f"no object found on the table to localize {name} on")
-        start = found[0].xy_m
+        start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
         servo = servo_to_object(
             robot,
             model.registration,

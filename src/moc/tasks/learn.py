@@ -1,0 +1,168 @@
+"""The grasp-learning loop: a bandit picks grasps, the robot tries them, every try is kept.
+
+One arm per grasp proposal of the model, with the proposal's prior pseudo-counts (S = μ,
+F = 1 − μ). Each attempt localizes the object, executes the arm's grasp and judges it from
+the robot's own sensors (moc.tasks.pick); a success is put back down where it was picked, a
+failure is reset by the operator (human time). Every attempt goes into the model's
+grasps.yaml with its outcome, robot time and evidence, and the posterior of each tried
+proposal into its estimates, so a later pick uses the learned grasp and learning can resume
+where it stopped: earlier attempts are replayed into the bandit before new ones are made.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+
+from moc.errors import ConfigError
+from moc.geometry import crane_yaw
+from moc.learning import Bandit, make_bandit
+from moc.model import GraspAttempt, GraspData, GraspEstimate, ObjectModel
+from moc.robot import Operator, Robot
+from moc.tasks.pick import PickConfig, PickResult, locate_and_pick, place
+
+
+@dataclass(frozen=True, kw_only=True)
+class LearnResult:
+    """The model with the new attempts and estimates, and what learning cost."""
+
+    model: ObjectModel
+    attempts: int  # new grasp attempts this run (recorded in the model)
+    successes: int
+    not_localized: int  # tries that found no object to grasp (not grasp attempts)
+    robot_time_s: float
+    human_time_s: float
+    state: str  # the bandit's: accepted, gave_up, exhausted, or "budget" when it ran out
+    chosen_index: int | None
+
+
+def replay(bandit: Bandit, model: ObjectModel) -> int:
+    """Feed the model's recorded attempts to a fresh bandit; how many it took."""
+    taken = 0
+    for attempt in model.grasps.attempts:
+        if bandit.outcome.state != "running":
+            break
+        bandit.update(attempt.grasp_index, attempt.outcome == "success")
+        taken += 1
+    return taken
+
+
+def best_grasp_index(model: ObjectModel) -> int:
+    """The grasp a pick should use: the learned one if any, else the most successful
+    estimate with at least one success, else the top-scored proposal."""
+    grasps = model.grasps
+    if not grasps.proposals:
+        raise ConfigError(f"model {model.metadata.id} has no grasp proposals")
+    if grasps.chosen_index is not None:
+        return grasps.chosen_index
+    tried = [e for e in grasps.estimates if e.successes > 0]
+    if tried:
+        return max(tried, key=lambda e: e.mean).grasp_index
+    return max(range(len(grasps.proposals)), key=lambda i: grasps.proposals[i].score)
+
+
+def learn_grasps(
+    robot: Robot,
+    operator: Operator,
+    model: ObjectModel,
+    *,
+    object_name: str,
+    start_xy_m: tuple[float, float],
+    height_m: float,
+    algorithm: str = "probably-good",
+    budget: int = 50,
+    seed: int = 0,
+    config: PickConfig | None = None,
+    on_attempt: Callable[[int, PickResult], None] | None = None,
+) -> LearnResult:
+    """Run up to budget new grasp attempts on the object the operator has put near start_xy_m.
+
+    height_m selects the servo's registration template; on_attempt(number, result) is called
+    after each try, while a picked object is still held (progress, or a benchmark's
+    ground-truth check of the self-label).
+    """
+    if budget < 0:
+        raise ConfigError(f"budget must be >= 0, got {budget}")
+    proposals = model.grasps.proposals
+    if not proposals:
+        raise ConfigError(f"model {model.metadata.id} has no grasp proposals to learn from")
+    bandit = make_bandit(algorithm, [p.score for p in proposals], prior_strength=1.0, seed=seed)
+    replay(bandit, model)
+    attempts = list(model.grasps.attempts)
+    robot_t0, human_t0 = robot.clock.now_s, operator.clock.now_s
+    made = successes = lost = 0
+    xy = start_xy_m
+    while made + lost < budget and (arm := bandit.choose()) is not None:
+        result, servo = locate_and_pick(
+            robot, model, start_xy_m=xy, height_m=height_m, grasp_index=arm, config=config
+        )
+        if on_attempt is not None:
+            on_attempt(made + lost + 1, result)  # before the object is put down or reset
+        if result.success and servo is not None:
+            # Put it down where it was: the table is ready for the next try, no human needed.
+            frame = servo.table_T_object
+            place(
+                robot,
+                result,
+                model=model,
+                servo_template_index=servo.registration.template_index,
+                x_m=float(frame.position_m[0]),
+                y_m=float(frame.position_m[1]),
+                yaw_rad=crane_yaw(frame),
+                config=config,
+            )
+            xy = (float(frame.position_m[0]), float(frame.position_m[1]))
+        else:
+            robot.open_gripper()
+            operator.reset_object(object_name)
+        if result.grasp_index is None:
+            # The servo found nothing: no grasp was tried, so the arm learns nothing. It still
+            # spends the budget, so an object that has gone cannot loop forever.
+            lost += 1
+            continue
+        bandit.update(arm, result.success)
+        attempts.append(
+            GraspAttempt(
+                grasp_index=arm,
+                outcome="success" if result.success else "failure",
+                robot_time_s=result.robot_time_s,
+                timestamp=datetime.now(UTC),
+                evidence={"outcome": result.outcome, **result.evidence},
+            )
+        )
+        made += 1
+        successes += int(result.success)
+    outcome = bandit.outcome
+    state = outcome.state if outcome.state != "running" else "budget"
+    chosen = bandit.accepted
+    estimates = []
+    alpha, beta = bandit.posterior()
+    for index in sorted({a.grasp_index for a in attempts}):
+        wins = sum(a.grasp_index == index and a.outcome == "success" for a in attempts)
+        losses = sum(a.grasp_index == index and a.outcome == "failure" for a in attempts)
+        estimates.append(
+            GraspEstimate(
+                grasp_index=index,
+                successes=float(wins),
+                failures=float(losses),
+                mean=float(alpha[index] / (alpha[index] + beta[index])),
+            )
+        )
+    grasps = GraspData(
+        proposals=proposals,
+        attempts=tuple(attempts),
+        estimates=tuple(estimates),
+        chosen_index=chosen,
+    )
+    return LearnResult(
+        model=dataclasses.replace(model, grasps=grasps),
+        attempts=made,
+        successes=successes,
+        not_localized=lost,
+        robot_time_s=robot.clock.now_s - robot_t0,
+        human_time_s=operator.clock.now_s - human_t0,
+        state=state,
+        chosen_index=chosen,
+    )
