@@ -174,7 +174,8 @@ def _detect_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _localize_args(parser: argparse.ArgumentParser) -> None:
+def _placement_args(parser: argparse.ArgumentParser) -> None:
+    """--model, --object, --seed, --json: one model's object put at a seeded random pose."""
     parser.add_argument("--model", required=True, type=Path, help="model folder of the object")
     parser.add_argument("--object", help="object to put on the table (default: the model's)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the placement")
@@ -189,13 +190,6 @@ def _localize_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _pick_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", required=True, type=Path, help="model folder of the object")
-    parser.add_argument("--object", help="object to put on the table (default: the model's)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the placement")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
 def _pick_run(args: argparse.Namespace) -> int:
     from moc.sim.workflows import pick_in_sim
 
@@ -207,7 +201,7 @@ def _pick_run(args: argparse.Namespace) -> int:
 def _learn_args(parser: argparse.ArgumentParser) -> None:
     from moc.learning import BANDITS
 
-    _pick_args(parser)
+    _placement_args(parser)
     parser.add_argument(
         "--algorithm", choices=sorted(BANDITS), default="probably-good", help="grasp bandit"
     )
@@ -268,14 +262,14 @@ COMMANDS: tuple[Command, ...] = (
         words=("localize",),
         help="put an object at a random pose and localize it by visual servoing",
         example="moc localize --model models/mug --seed 3",
-        add_arguments=_localize_args,
+        add_arguments=_placement_args,
         run=_localize_run,
     ),
     Command(
         words=("pick",),
         help="put an object at a random pose, find it and pick it with the model's best grasp",
         example="moc pick --object ycb:025_mug --model models/mug --json",
-        add_arguments=_pick_args,
+        add_arguments=_placement_args,
         run=_pick_run,
     ),
     Command(

@@ -18,7 +18,7 @@ from moc.scan.basic import scan_object
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.sim.workflows import servo_height_m
-from moc.tasks.learn import best_grasp_index, learn_grasps
+from moc.tasks.learn import LearnResult, best_grasp_index, learn_grasps
 from moc.tasks.pick import (
     PICK_OUTCOMES,
     PickConfig,
@@ -156,16 +156,19 @@ def test_learning_records_every_attempt_and_resumes(
         held = robot.workcell.held_object() == instance
         agree.append(result.success == held)
 
-    first = learn_grasps(
-        robot,
-        robot.operator,
-        model,
-        object_name=BOX,
-        start_xy_m=(0.02, 0.0),
-        height_m=servo_height_m(model),
-        budget=4,
-        on_attempt=check,
-    )
+    def learn(start: ObjectModel, budget: int, **extra: object) -> LearnResult:
+        return learn_grasps(
+            robot,
+            robot.operator,
+            start,
+            object_name=BOX,
+            start_xy_m=(0.02, 0.0),
+            height_m=servo_height_m(model),
+            budget=budget,
+            **extra,  # type: ignore[arg-type]
+        )
+
+    first = learn(model, 4, on_attempt=check)
     assert first.attempts + first.not_localized == 4 or first.state != "budget"
     assert all(agree) and len(agree) == first.attempts + first.not_localized
     grasps = first.model.grasps
@@ -178,15 +181,7 @@ def test_learning_records_every_attempt_and_resumes(
     write_model(first.model, tmp_path / "box")
     again = read_model(tmp_path / "box")
     assert again.grasps.attempts == grasps.attempts
-    second = learn_grasps(
-        robot,
-        robot.operator,
-        again,
-        object_name=BOX,
-        start_xy_m=(0.02, 0.0),
-        height_m=servo_height_m(model),
-        budget=1,
-    )
+    second = learn(again, 1)
     assert second.model.grasps.attempts[: len(grasps.attempts)] == grasps.attempts
     assert len(second.model.grasps.attempts) == len(grasps.attempts) + second.attempts
     assert best_grasp_index(second.model) in range(len(model.grasps.proposals))
