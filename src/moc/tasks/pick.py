@@ -47,8 +47,10 @@ class PickConfig:
     # min_grasp_z_m above the table).
     grasp_depth_m: float = 0.025
     min_grasp_z_m: float = 0.002
-    # Radius around the grasp centre whose highest height-map cell is "the top".
-    top_radius_m: float = 0.02
+    # "The top" is the highest height-map cell between the open fingertips: within this
+    # half span of the grasp centre along the closing axis and half width across it.
+    top_half_span_m: float = 0.022
+    top_half_width_m: float = 0.006
     # The hand waits this far above the object's top before it descends.
     approach_clearance_m: float = 0.06
     # The hand lifts the object this far above the grasp height.
@@ -59,7 +61,13 @@ class PickConfig:
     shake_m: float = 0.03
 
     def __post_init__(self) -> None:
-        for name in ("grasp_depth_m", "top_radius_m", "approach_clearance_m", "lift_m"):
+        for name in (
+            "grasp_depth_m",
+            "top_half_span_m",
+            "top_half_width_m",
+            "approach_clearance_m",
+            "lift_m",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"PickConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.min_grasp_z_m >= 0.0:
@@ -91,15 +99,26 @@ def table_T_model_from_servo(model: ObjectModel, servo: ServoResult) -> Pose:
     return servo.table_T_object @ registered_frame(template).inverse()
 
 
-def top_height_m(depth: DepthData | None, x_m: float, y_m: float, radius_m: float) -> float | None:
-    """The highest height-map value within radius_m of model-frame (x, y); None if unknown."""
+def top_height_m(
+    depth: DepthData | None, grasp: GraspProposal, *, half_span_m: float, half_width_m: float
+) -> float | None:
+    """The highest height-map value between a grasp's open fingertips; None if unknown.
+
+    The region is the rectangle half_span_m along the closing axis (hand x at θ) and
+    half_width_m across it around the model-frame grasp centre (at least the nearest cell):
+    what the fingers will close on, not what lies beside them.
+    """
     if depth is None:
         return None
     rows, cols = depth.heightmap_m.shape
     ys = depth.origin_xy_m[1] + depth.cell_m * np.arange(rows)
     xs = depth.origin_xy_m[0] + depth.cell_m * np.arange(cols)
-    near = np.hypot(xs[None, :] - x_m, ys[:, None] - y_m) <= max(radius_m, depth.cell_m / 2)
-    values = depth.heightmap_m[near]
+    dx, dy = xs[None, :] - grasp.x_m, ys[:, None] - grasp.y_m
+    c, s_ = math.cos(grasp.theta_rad), math.sin(grasp.theta_rad)
+    along, across = dx * c + dy * s_, -dx * s_ + dy * c
+    half = depth.cell_m / 2
+    inside = (np.abs(along) <= max(half_span_m, half)) & (np.abs(across) <= max(half_width_m, half))
+    values = depth.heightmap_m[inside]
     values = values[np.isfinite(values)]
     return float(values.max()) if len(values) else None
 
@@ -117,7 +136,9 @@ def grasp_hand_pose(
     attribute; ConfigError when neither is known.
     """
     cfg = config or PickConfig()
-    top = top_height_m(model.depth, grasp.x_m, grasp.y_m, cfg.top_radius_m)
+    top = top_height_m(
+        model.depth, grasp, half_span_m=cfg.top_half_span_m, half_width_m=cfg.top_half_width_m
+    )
     if top is None:
         value = model.metadata.attributes.get("object_top_z_m")
         if not isinstance(value, int | float):
@@ -245,7 +266,9 @@ def pick(
     t0 = robot.clock.now_s
     table_T_model = table_T_model_from_servo(model, servo)
     target = grasp_hand_pose(model, grasp, table_T_model, config=cfg)
-    top = top_height_m(model.depth, grasp.x_m, grasp.y_m, cfg.top_radius_m)
+    top = top_height_m(
+        model.depth, grasp, half_span_m=cfg.top_half_span_m, half_width_m=cfg.top_half_width_m
+    )
     top_z = float(target.position_m[2]) + cfg.grasp_depth_m if top is None else top
     outcome, evidence = execute_grasp(robot, target, object_top_z_m=top_z, config=cfg)
     return PickResult(

@@ -1,0 +1,291 @@
+"""Grasp-learning benchmark: pick success before and after learning, per object and algorithm.
+
+For each object (YCB found in MOC_YCB_DIR, else the packaged ones, then procedural ones) a
+fresh simulated robot scans it (basic scan), the operator puts it at a seeded pose, and the
+robot finds it with the model's detector. Then, on the same placement for every algorithm:
+- before: 10 picks with the top-scored proposal;
+- learning: moc.tasks.learn.learn_grasps with each algorithm (budget --budget, 50 by
+  default), from the same model with no attempts;
+- after: 10 picks with the grasp that learning settled on (best_grasp_index).
+A pick's success is the simulator's truth (the object is in the gripper, lifted); the robot's
+own verdict (finger opening after a lift and a shake) is scored against it as the
+self-labelling accuracy. Successful picks are put back down by the robot, failures are reset
+by the operator (human time). An object counts as liftable when any try on it, by any
+algorithm or before learning, truly lifted it.
+
+    MOC_YCB_DIR=../shared/assets/ycb MUJOCO_GL=egl PYTHONPATH=src \
+        .venv/bin/python benchmarks/grasp_learning.py [--objects 30] [--quick]
+
+Writes benchmarks/results/grasp_learning.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results" / "grasp_learning.json"
+ALGORITHMS = ("pcb", "thompson", "probably-good")
+OURS = "probably-good"
+TRIES = 10
+
+
+def object_names(count: int) -> list[str]:
+    """YCB objects first, then procedural seeds 0, 1, ..."""
+    from moc.sim.ycb import available_ycb_objects
+
+    ycb = [f"ycb:{n}" for n in available_ycb_objects()]
+    return (ycb + [f"proc:{i}" for i in range(max(0, count - len(ycb)))])[:count]
+
+
+def _try(
+    robot: Any, model: Any, name: str, start: tuple[float, float], index: int
+) -> dict[str, Any]:
+    """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
+    from moc.geometry import crane_yaw
+    from moc.sim.workflows import servo_height_m
+    from moc.tasks.pick import locate_and_pick, place
+
+    instance = robot.operator.instance(name)
+    result, servo = locate_and_pick(
+        robot, model, start_xy_m=start, height_m=servo_height_m(model), grasp_index=index
+    )
+    held = robot.workcell.held_object() == instance and (
+        robot.workcell.object_pose(instance).position_m[2] > 0.03
+    )
+    if result.success and servo is not None:
+        frame = servo.table_T_object
+        place(
+            robot,
+            result,
+            model=model,
+            servo_template_index=servo.registration.template_index,
+            x_m=float(frame.position_m[0]),
+            y_m=float(frame.position_m[1]),
+            yaw_rad=crane_yaw(frame),
+        )
+    robot.open_gripper()
+    robot.operator.reset_object(name)  # the same known pose for the next try
+    return {"said": result.success, "truth": bool(held), "outcome": result.outcome}
+
+
+def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
+    """Scan one object, then before / learning / after for every algorithm (in a worker)."""
+    from moc.errors import MocError
+    from moc.model import GraspData
+    from moc.scan.basic import scan_object
+    from moc.sim.robot import SimRobot
+    from moc.sim.workcell import SimConfig
+    from moc.sim.workflows import _place_and_detect, servo_height_m
+    from moc.tasks.learn import best_grasp_index, learn_grasps
+
+    index, name, seed, budget, quick = task
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"object": name, "index": index}
+    with tempfile.TemporaryDirectory() as cache:
+        robot = SimRobot(SimConfig(seed=seed, cache_dir=cache))
+        try:
+            scan = scan_object(
+                robot, name, kind="basic", seed=seed, calibration_cache_dir=Path(cache) / "cal"
+            )
+            model = dataclasses.replace(
+                scan.model, grasps=GraspData(proposals=scan.model.grasps.proposals)
+            )
+            rng = np.random.default_rng([seed, index])
+            start = _place_and_detect(robot, model, name, rng)
+            tries = 3 if quick else TRIES
+            before = [_try(robot, model, name, start, 0) for _ in range(tries)]
+            out["before"] = before
+            out["algorithms"] = {}
+            for algorithm in ALGORITHMS:
+                robot.operator.reset_object(name)
+                checks: list[dict[str, Any]] = []
+                instance = robot.operator.instance(name)
+
+                def check(
+                    number: int, result: Any, checks: list[Any] = checks, instance: str = instance
+                ) -> None:
+                    held = robot.workcell.held_object() == instance
+                    checks.append({"said": result.success, "truth": bool(held)})
+
+                learned = learn_grasps(
+                    robot,
+                    robot.operator,
+                    model,
+                    object_name=name,
+                    start_xy_m=start,
+                    height_m=servo_height_m(model),
+                    algorithm=algorithm,
+                    budget=budget,
+                    seed=seed,
+                    on_attempt=check,
+                )
+                grasp = best_grasp_index(learned.model)
+                after = [_try(robot, learned.model, name, start, grasp) for _ in range(tries)]
+                out["algorithms"][algorithm] = {
+                    "attempts": learned.attempts,
+                    "not_localized": learned.not_localized,
+                    "robot_time_s": round(learned.robot_time_s, 1),
+                    "human_time_s": round(learned.human_time_s, 1),
+                    "state": learned.state,
+                    "grasp": grasp,
+                    "learning_checks": checks,
+                    "after": after,
+                }
+        except MocError as error:
+            out["error"] = f"{type(error).__name__}: {error}"[:300]
+        finally:
+            robot.workcell.close()
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    return out
+
+
+def _rate(tries: list[dict[str, Any]]) -> float | None:
+    return round(sum(t["truth"] for t in tries) / len(tries), 3) if tries else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print a table, write benchmarks/results/grasp_learning.json."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", type=int, default=30)
+    parser.add_argument("--budget", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--quick", action="store_true", help="4 objects, budget 10, 3 tries")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    count, budget = (4, 10) if args.quick else (args.objects, args.budget)
+    if count < 1 or budget < 1:
+        parser.error("--objects and --budget must be >= 1")
+    names = object_names(count)
+    tasks = [(i, n, args.seed, budget, args.quick) for i, n in enumerate(names)]
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    wall0 = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        for row in pool.imap_unordered(run_object, tasks):
+            rows.append(row)
+            print(
+                f"  {len(rows)}/{len(tasks)} {row['object']} ({row['seconds']} s)",
+                file=sys.stderr,
+                flush=True,
+            )
+    rows.sort(key=lambda r: r["index"])
+    ok = [r for r in rows if "error" not in r]
+    per_object = []
+    for r in ok:
+        algos = r["algorithms"]
+        every_try = r["before"] + [
+            t for a in algos.values() for t in a["after"] + a["learning_checks"]
+        ]
+        per_object.append(
+            {
+                "object": r["object"],
+                "before_success": _rate(r["before"]),
+                "liftable": any(t["truth"] for t in every_try),
+                **{
+                    name: {
+                        "after_success": _rate(a["after"]),
+                        "attempts": a["attempts"],
+                        "robot_time_s": a["robot_time_s"],
+                        "human_time_s": a["human_time_s"],
+                        "state": a["state"],
+                    }
+                    for name, a in algos.items()
+                },
+            }
+        )
+    labels = [
+        t
+        for r in ok
+        for t in r["before"]
+        + [x for a in r["algorithms"].values() for x in a["after"] + a["learning_checks"]]
+    ]
+    by_algorithm = {}
+    for name in ALGORITHMS:
+        after = [o[name]["after_success"] for o in per_object]
+        by_algorithm[name] = {
+            "after_success": round(float(np.mean(after)), 3) if after else None,
+            "min_after_success": min(after) if after else None,
+            "learning_attempts_mean": round(
+                float(np.mean([o[name]["attempts"] for o in per_object])), 2
+            )
+            if per_object
+            else None,
+            "robot_time_s_mean": round(
+                float(np.mean([o[name]["robot_time_s"] for o in per_object])), 1
+            )
+            if per_object
+            else None,
+            "zero_after_but_liftable": [
+                o["object"] for o in per_object if o[name]["after_success"] == 0 and o["liftable"]
+            ],
+        }
+    ours = by_algorithm[OURS]
+    summary = {
+        "objects": len(per_object),
+        "before_success": round(float(np.mean([o["before_success"] for o in per_object])), 3)
+        if per_object
+        else None,
+        "after_success": ours["after_success"],
+        "min_after_success": ours["min_after_success"],
+        "learning_attempts_mean": ours["learning_attempts_mean"],
+        "thompson_learning_attempts_mean": by_algorithm["thompson"]["learning_attempts_mean"],
+        "thompson_after_success": by_algorithm["thompson"]["after_success"],
+        "selflabel_accuracy": round(sum(t["said"] == t["truth"] for t in labels) / len(labels), 4)
+        if labels
+        else None,
+        "selflabel_tries": len(labels),
+        "algorithm": OURS,
+        "zero_after_but_liftable": ours["zero_after_but_liftable"],
+        "failed_objects": [r["object"] for r in rows if "error" in r],
+    }
+    result = {
+        "summary": summary,
+        "by_algorithm": by_algorithm,
+        "per_object": per_object,
+        "errors": {r["object"]: r["error"] for r in rows if "error" in r},
+        "setup": {
+            "budget": budget,
+            "tries_before_and_after": 3 if args.quick else TRIES,
+            "algorithms": list(ALGORITHMS),
+            "success": "simulator truth: the object is between the fingers and lifted above 3 cm",
+            "selflabel": "the robot's verdict (finger opening after lift and shake) vs that truth, "
+            "over every try (before, learning, after)",
+            "quick": args.quick,
+            "seed": args.seed,
+        },
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+        "wall_time_s": round(time.perf_counter() - wall0, 1),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(
+        f"{'object':28s} {'before':>6s} "
+        + " ".join(f"{a[:10]:>10s}" for a in ALGORITHMS)
+        + "   (after success / attempts)"
+    )
+    for o in per_object:
+        cells = " ".join(
+            f"{o[a]['after_success']:>5.1f}/{o[a]['attempts']:<4d}" for a in ALGORITHMS
+        )
+        print(f"{o['object']:28s} {o['before_success']:>6.2f} {cells}")
+    print(json.dumps(summary))
+    print(f"wall {result['wall_time_s']} s -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
