@@ -53,9 +53,8 @@ def _try(
     robot: Any, model: Any, name: str, start: tuple[float, float], index: int
 ) -> dict[str, Any]:
     """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
-    from moc.geometry import crane_yaw
     from moc.sim.workflows import servo_height_m
-    from moc.tasks.pick import locate_and_pick, place
+    from moc.tasks.pick import locate_and_pick, put_back
 
     instance = robot.operator.instance(name)
     result, servo = locate_and_pick(
@@ -65,16 +64,7 @@ def _try(
         robot.workcell.object_pose(instance).position_m[2] > 0.03
     )
     if result.success and servo is not None:
-        frame = servo.table_T_object
-        place(
-            robot,
-            result,
-            model=model,
-            servo_template_index=servo.registration.template_index,
-            x_m=float(frame.position_m[0]),
-            y_m=float(frame.position_m[1]),
-            yaw_rad=crane_yaw(frame),
-        )
+        put_back(robot, result, servo, model)
     robot.open_gripper()
     robot.operator.reset_object(name)  # the same known pose for the next try
     return {"said": result.success, "truth": bool(held), "outcome": result.outcome}

@@ -17,11 +17,10 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 
 from moc.errors import ConfigError
-from moc.geometry import crane_yaw
 from moc.learning import Bandit, make_bandit
 from moc.model import GraspAttempt, GraspData, GraspEstimate, ObjectModel
 from moc.robot import Operator, Robot
-from moc.tasks.pick import PickConfig, PickResult, locate_and_pick, place
+from moc.tasks.pick import PickConfig, PickResult, locate_and_pick, put_back
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,18 +101,11 @@ def learn_grasps(
             on_attempt(made + lost + 1, result)  # before the object is put down or reset
         if result.success and servo is not None:
             # Put it down where it was: the table is ready for the next try, no human needed.
-            frame = servo.table_T_object
-            place(
-                robot,
-                result,
-                model=model,
-                servo_template_index=servo.registration.template_index,
-                x_m=float(frame.position_m[0]),
-                y_m=float(frame.position_m[1]),
-                yaw_rad=crane_yaw(frame),
-                config=config,
+            put_back(robot, result, servo, model, config=config)
+            xy = (
+                float(servo.table_T_object.position_m[0]),
+                float(servo.table_T_object.position_m[1]),
             )
-            xy = (float(frame.position_m[0]), float(frame.position_m[1]))
         else:
             robot.open_gripper()
             operator.reset_object(object_name)

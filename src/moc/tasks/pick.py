@@ -363,3 +363,25 @@ def place(
     robot.open_gripper()
     robot.move_hand(_raised(goal, cfg.lift_m))
     return robot.clock.now_s - t0
+
+
+def put_back(
+    robot: Robot,
+    picked: PickResult,
+    servo: ServoResult,
+    model: ObjectModel,
+    *,
+    config: PickConfig | None = None,
+) -> float:
+    """Put a picked object down where the servo found it; robot seconds (the table is ready)."""
+    frame = servo.table_T_object
+    return place(
+        robot,
+        picked,
+        model=model,
+        servo_template_index=servo.registration.template_index,
+        x_m=float(frame.position_m[0]),
+        y_m=float(frame.position_m[1]),
+        yaw_rad=crane_yaw(frame),
+        config=config,
+    )
