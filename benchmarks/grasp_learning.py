@@ -53,12 +53,17 @@ def _try(
     robot: Any, model: Any, name: str, start: tuple[float, float], index: int
 ) -> dict[str, Any]:
     """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
-    from moc.sim.workflows import servo_height_m
+    from moc.sim.workflows import servo_fallback_heights_m, servo_height_m
     from moc.tasks.pick import locate_and_pick, put_back
 
     instance = robot.operator.instance(name)
     result, servo = locate_and_pick(
-        robot, model, start_xy_m=start, height_m=servo_height_m(model), grasp_index=index
+        robot,
+        model,
+        start_xy_m=start,
+        height_m=servo_height_m(model),
+        fallback_heights_m=servo_fallback_heights_m(model),
+        grasp_index=index,
     )
     held = robot.workcell.held_object() == instance and (
         robot.workcell.object_pose(instance).position_m[2] > 0.03
@@ -77,7 +82,7 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
     from moc.scan.basic import scan_object
     from moc.sim.robot import SimRobot
     from moc.sim.workcell import SimConfig
-    from moc.sim.workflows import _place_and_detect, servo_height_m
+    from moc.sim.workflows import _place_and_detect, servo_fallback_heights_m, servo_height_m
     from moc.tasks.learn import best_grasp_index, learn_grasps
 
     index, name, seed, budget, quick = task
@@ -116,6 +121,7 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
                     object_name=name,
                     start_xy_m=start,
                     height_m=servo_height_m(model),
+                    fallback_heights_m=servo_fallback_heights_m(model),
                     algorithm=algorithm,
                     budget=budget,
                     seed=seed,

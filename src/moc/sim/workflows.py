@@ -238,7 +238,12 @@ def pick_in_sim(
         start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
         index = best_grasp_index(model)
         result, _ = locate_and_pick(
-            robot, model, start_xy_m=start, height_m=servo_height_m(model), grasp_index=index
+            robot,
+            model,
+            start_xy_m=start,
+            height_m=servo_height_m(model),
+            fallback_heights_m=servo_fallback_heights_m(model),
+            grasp_index=index,
         )
         instance = robot.operator.instance(name)
         held = robot.workcell.held_object() == instance
@@ -297,6 +302,7 @@ def learn_in_sim(
             object_name=name,
             start_xy_m=start,
             height_m=servo_height_m(model),
+            fallback_heights_m=servo_fallback_heights_m(model),
             algorithm=algorithm,
             budget=budget,
             seed=seed,
@@ -322,6 +328,17 @@ def learn_in_sim(
         }
     finally:
         robot.workcell.close()
+
+
+def servo_fallback_heights_m(model: ObjectModel) -> list[float]:
+    """The reachable registration heights above servo_height_m, lowest first: where to look
+    again when the servo height does not find the object."""
+    first = servo_height_m(model)
+    return sorted(
+        c.height_m
+        for c in model.registration
+        if c.height_m > first + 1e-6 and c.height_m - _CAMERA_ABOVE_HAND_M <= WORKSPACE_MAX_HAND_Z_M
+    )
 
 
 def localize_in_sim(

@@ -12,7 +12,7 @@ where it stopped: earlier attempts are replayed into the bandit before new ones 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -70,6 +70,7 @@ def learn_grasps(
     object_name: str,
     start_xy_m: tuple[float, float],
     height_m: float,
+    fallback_heights_m: Sequence[float] = (),
     algorithm: str = "probably-good",
     budget: int = 50,
     seed: int = 0,
@@ -78,7 +79,7 @@ def learn_grasps(
 ) -> LearnResult:
     """Run up to budget new grasp attempts on the object the operator has put near start_xy_m.
 
-    height_m selects the servo's registration template; on_attempt(number, result) is called
+    height_m (then fallback_heights_m) selects the servo's registration template; on_attempt(number, result) is called
     after each try, while a picked object is still held (progress, or a benchmark's
     ground-truth check of the self-label).
     """
@@ -95,7 +96,13 @@ def learn_grasps(
     xy = start_xy_m
     while made + lost < budget and (arm := bandit.choose()) is not None:
         result, servo = locate_and_pick(
-            robot, model, start_xy_m=xy, height_m=height_m, grasp_index=arm, config=config
+            robot,
+            model,
+            start_xy_m=xy,
+            height_m=height_m,
+            fallback_heights_m=fallback_heights_m,
+            grasp_index=arm,
+            config=config,
         )
         if on_attempt is not None:
             on_attempt(made + lost + 1, result)  # before the object is put down or reset

@@ -13,6 +13,7 @@ can end is a distinct outcome (PICK_OUTCOMES), each with its evidence.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -281,6 +282,22 @@ def pick(
     )
 
 
+def _servo_at_heights(
+    robot: Robot, model: ObjectModel, start_xy_m: tuple[float, float], heights_m: Sequence[float]
+) -> ServoResult:
+    """servo_to_object at the first of heights_m where it finds the object; the last error."""
+    error: LocalizationError | None = None
+    for height in heights_m:
+        try:
+            return servo_to_object(
+                robot, model.registration, start_xy_m=start_xy_m, yaw_rad=0.0, height_m=height
+            )
+        except LocalizationError as missed:
+            error = missed
+    assert error is not None
+    raise error
+
+
 def locate_and_pick(
     robot: Robot,
     model: ObjectModel,
@@ -290,17 +307,18 @@ def locate_and_pick(
     grasp_index: int | None = None,
     grasp: GraspProposal | None = None,
     config: PickConfig | None = None,
+    fallback_heights_m: Sequence[float] = (),
 ) -> tuple[PickResult, ServoResult | None]:
     """Servo onto the object detected near start_xy_m, then pick it (grasp_index or grasp).
 
-    height_m selects the registration template (see servo_to_object); an object the servo
-    cannot find is the outcome not_detected, and a view it cannot reach is unreachable.
+    height_m selects the registration template (see servo_to_object); when the servo does not
+    find the object there, each of fallback_heights_m is tried in turn (a higher view sees
+    more around a tall object, whose detected point is off by its parallax). An object no
+    height finds is the outcome not_detected, and a view it cannot reach is unreachable.
     """
     t0 = robot.clock.now_s
     try:
-        servo = servo_to_object(
-            robot, model.registration, start_xy_m=start_xy_m, yaw_rad=0.0, height_m=height_m
-        )
+        servo = _servo_at_heights(robot, model, start_xy_m, [height_m, *fallback_heights_m])
     except (LocalizationError, UnreachableError) as error:
         outcome = "not_detected" if isinstance(error, LocalizationError) else "unreachable"
         failed = PickResult(
