@@ -53,18 +53,11 @@ def _try(
     robot: Any, model: Any, name: str, start: tuple[float, float], index: int
 ) -> dict[str, Any]:
     """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
-    from moc.sim.workflows import servo_fallback_heights_m, servo_height_m
-    from moc.tasks.pick import locate_and_pick, put_back
+    from moc.sim.workflows import pick_with_model
+    from moc.tasks.pick import put_back
 
     instance = robot.operator.instance(name)
-    result, servo = locate_and_pick(
-        robot,
-        model,
-        start_xy_m=start,
-        height_m=servo_height_m(model),
-        fallback_heights_m=servo_fallback_heights_m(model),
-        grasp_index=index,
-    )
+    result, servo = pick_with_model(robot, model, start, index)
     held = robot.workcell.held_object() == instance and (
         robot.workcell.object_pose(instance).position_m[2] > 0.03
     )

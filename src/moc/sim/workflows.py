@@ -26,7 +26,7 @@ from moc.sim.workcell import SimConfig
 from moc.tasks.learn import best_grasp_index, learn_grasps
 from moc.tasks.pick import PickResult, locate_and_pick
 from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
-from moc.tasks.servo import servo_to_object
+from moc.tasks.servo import ServoResult, servo_to_object
 
 ProgressCallback = Callable[[str, int, int], None]
 
@@ -237,14 +237,7 @@ def pick_in_sim(
     try:
         start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
         index = best_grasp_index(model)
-        result, _ = locate_and_pick(
-            robot,
-            model,
-            start_xy_m=start,
-            height_m=servo_height_m(model),
-            fallback_heights_m=servo_fallback_heights_m(model),
-            grasp_index=index,
-        )
+        result, _ = pick_with_model(robot, model, start, index)
         instance = robot.operator.instance(name)
         held = robot.workcell.held_object() == instance
         return {
@@ -338,6 +331,20 @@ def servo_fallback_heights_m(model: ObjectModel) -> list[float]:
         c.height_m
         for c in model.registration
         if c.height_m > first + 1e-6 and c.height_m - _CAMERA_ABOVE_HAND_M <= WORKSPACE_MAX_HAND_Z_M
+    )
+
+
+def pick_with_model(
+    robot: SimRobot, model: ObjectModel, start_xy_m: tuple[float, float], grasp_index: int
+) -> tuple[PickResult, ServoResult | None]:
+    """locate_and_pick at the model's servo height, then its higher registration heights."""
+    return locate_and_pick(
+        robot,
+        model,
+        start_xy_m=start_xy_m,
+        height_m=servo_height_m(model),
+        fallback_heights_m=servo_fallback_heights_m(model),
+        grasp_index=grasp_index,
     )
 
 
