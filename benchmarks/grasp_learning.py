@@ -75,8 +75,8 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
     from moc.scan.basic import scan_object
     from moc.sim.robot import SimRobot
     from moc.sim.workcell import SimConfig
-    from moc.sim.workflows import _place_and_detect, servo_fallback_heights_m, servo_height_m
-    from moc.tasks.learn import best_grasp_index, learn_grasps
+    from moc.sim.workflows import _place_and_detect, learn_with_model
+    from moc.tasks.learn import best_grasp_index
 
     index, name, seed, budget, quick = task
     t0 = time.perf_counter()
@@ -107,14 +107,11 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
                     held = robot.workcell.held_object() == instance
                     checks.append({"said": result.success, "truth": bool(held)})
 
-                learned = learn_grasps(
+                learned = learn_with_model(
                     robot,
-                    robot.operator,
                     model,
-                    object_name=name,
-                    start_xy_m=start,
-                    height_m=servo_height_m(model),
-                    fallback_heights_m=servo_fallback_heights_m(model),
+                    name,
+                    start,
                     algorithm=algorithm,
                     budget=budget,
                     seed=seed,

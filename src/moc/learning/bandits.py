@@ -172,14 +172,19 @@ class Bandit(ABC):
             self.rejected[arm] = True
 
     def recommend(self) -> int:
-        """The arm to use now: the accepted one, else the most probably good (P(μ > k))."""
+        """The arm to use now: the accepted one, else the best by _recommend_score among the
+        arms not rejected (all arms once every one is)."""
         if self.accepted is not None:
             return self.accepted
-        alpha, beta = self.posterior()
-        score = self.rule.p_good(alpha, beta)
+        score = self._recommend_score()
         if not self.rejected.all():
             score = np.where(self.rejected, -np.inf, score)
         return self._argmax(score)
+
+    def _recommend_score(self) -> NDArray[np.float64]:
+        """Per-arm score of the recommendation: P(μ > k) under the posterior."""
+        alpha, beta = self.posterior()
+        return self.rule.p_good(alpha, beta)
 
     def _argmax(self, score: NDArray[np.float64]) -> int:
         """Index of the largest score, ties broken by the seeded generator."""
@@ -204,14 +209,9 @@ class PriorConfidenceBound(Bandit):
         alpha, beta = self.posterior()
         return np.asarray(alpha / (alpha + beta))
 
-    def recommend(self) -> int:
-        """The accepted arm, else the highest marginal estimate (the original's rule)."""
-        if self.accepted is not None:
-            return self.accepted
-        score = self._index()
-        if not self.rejected.all():
-            score = np.where(self.rejected, -np.inf, score)
-        return self._argmax(score)
+    def _recommend_score(self) -> NDArray[np.float64]:
+        """The highest marginal estimate (the original's rule)."""
+        return self._index()
 
 
 class ThompsonSampling(Bandit):

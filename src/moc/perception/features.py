@@ -205,9 +205,7 @@ def colour_histogram(
         raise ConfigError(
             f"unknown colour space {space!r}; valid choices: {', '.join(COLOUR_SPACES)}"
         )
-    if mask is not None and mask.shape != image.shape[:2]:
-        raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
-    pixels = image[mask] if mask is not None and mask.any() else image.reshape(-1, 3)
+    pixels = _masked_pixels(image, mask)
     if space == "rg":
         # +1 per channel keeps black pixels defined (they land on grey, like the table's
         # shadows) instead of dividing by zero.
@@ -225,6 +223,13 @@ def colour_histogram(
         yi = np.minimum(y.astype(np.int64), bins - 1)
         counts = np.bincount(xi * bins + yi, minlength=bins * bins).astype(np.float64)
     return np.asarray(counts / counts.sum(), dtype=np.float32)
+
+
+def _masked_pixels(image: NDArray[np.uint8], mask: NDArray[np.bool_] | None) -> NDArray[np.uint8]:
+    """The mask's pixels (N, 3) of image (H, W, 3); every pixel for None or an empty mask."""
+    if mask is not None and mask.shape != image.shape[:2]:
+        raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
+    return image[mask] if mask is not None and mask.any() else image.reshape(-1, 3)
 
 
 def _bilinear_counts(
@@ -257,9 +262,7 @@ def chroma_histogram(
     image = check_rgb(rgb)
     if bins < 1:
         raise ConfigError(f"bins must be >= 1, got {bins}")
-    if mask is not None and mask.shape != image.shape[:2]:
-        raise ConfigError(f"mask must be {image.shape[:2]}, got {mask.shape}")
-    pixels = image[mask] if mask is not None and mask.any() else image.reshape(-1, 3)
+    pixels = _masked_pixels(image, mask)
     lab = cv2.cvtColor(pixels[None, :, :], cv2.COLOR_RGB2LAB)[0].astype(np.float32)
     chroma = np.hypot(lab[:, 1] - 128.0, lab[:, 2] - 128.0)
     cells = np.minimum((chroma * (bins / CHROMA_MAX)).astype(np.int64), bins - 1)

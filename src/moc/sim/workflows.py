@@ -23,7 +23,7 @@ from moc.scan.basic import scan_object
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
-from moc.tasks.learn import best_grasp_index, learn_grasps
+from moc.tasks.learn import LearnResult, best_grasp_index, learn_grasps
 from moc.tasks.pick import PickResult, locate_and_pick
 from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
 from moc.tasks.servo import ServoResult, servo_to_object
@@ -288,14 +288,11 @@ def learn_in_sim(
             if progress is not None:
                 progress("learn", number, budget)
 
-        learned = learn_grasps(
+        learned = learn_with_model(
             robot,
-            robot.operator,
             model,
-            object_name=name,
-            start_xy_m=start,
-            height_m=servo_height_m(model),
-            fallback_heights_m=servo_fallback_heights_m(model),
+            name,
+            start,
             algorithm=algorithm,
             budget=budget,
             seed=seed,
@@ -345,6 +342,33 @@ def pick_with_model(
         height_m=servo_height_m(model),
         fallback_heights_m=servo_fallback_heights_m(model),
         grasp_index=grasp_index,
+    )
+
+
+def learn_with_model(
+    robot: SimRobot,
+    model: ObjectModel,
+    object_name: str,
+    start_xy_m: tuple[float, float],
+    *,
+    algorithm: str,
+    budget: int,
+    seed: int,
+    on_attempt: Callable[[int, PickResult], None] | None = None,
+) -> LearnResult:
+    """learn_grasps with the sim operator, at the model's servo height and its fallbacks."""
+    return learn_grasps(
+        robot,
+        robot.operator,
+        model,
+        object_name=object_name,
+        start_xy_m=start_xy_m,
+        height_m=servo_height_m(model),
+        fallback_heights_m=servo_fallback_heights_m(model),
+        algorithm=algorithm,
+        budget=budget,
+        seed=seed,
+        on_attempt=on_attempt,
     )
 
 

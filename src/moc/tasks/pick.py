@@ -12,6 +12,7 @@ can end is a distinct outcome (PICK_OUTCOMES), each with its evidence.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -137,18 +138,30 @@ def grasp_hand_pose(
     attribute; ConfigError when neither is known.
     """
     cfg = config or PickConfig()
+    return _hand_pose_below(grasp, table_T_model, _grasp_top_m(model, grasp, cfg), cfg)
+
+
+def _grasp_top_m(model: ObjectModel, grasp: GraspProposal, cfg: PickConfig) -> float:
+    """The object's top under a grasp: the height map's, else object_top_z_m; ConfigError."""
     top = top_height_m(
         model.depth, grasp, half_span_m=cfg.top_half_span_m, half_width_m=cfg.top_half_width_m
     )
-    if top is None:
-        value = model.metadata.attributes.get("object_top_z_m")
-        if not isinstance(value, int | float):
-            raise ConfigError(
-                f"model {model.metadata.id} has no height map and no object_top_z_m: "
-                "the grasp height is unknown"
-            )
-        top = float(value)
-    z_m = max(cfg.min_grasp_z_m, top - cfg.grasp_depth_m)
+    if top is not None:
+        return top
+    value = model.metadata.attributes.get("object_top_z_m")
+    if not isinstance(value, int | float):
+        raise ConfigError(
+            f"model {model.metadata.id} has no height map and no object_top_z_m: "
+            "the grasp height is unknown"
+        )
+    return float(value)
+
+
+def _hand_pose_below(
+    grasp: GraspProposal, table_T_model: Pose, top_z_m: float, cfg: PickConfig
+) -> Pose:
+    """The crane hand pose of a model-frame grasp with the fingertips grasp_depth_m below top."""
+    z_m = max(cfg.min_grasp_z_m, top_z_m - cfg.grasp_depth_m)
     point = table_T_model.matrix() @ np.array([grasp.x_m, grasp.y_m, 0.0, 1.0])
     yaw = wrap_angle(grasp.theta_rad + crane_yaw(table_T_model))
     return crane_pose(float(point[0]), float(point[1]), z_m, yaw)
@@ -266,11 +279,8 @@ def pick(
     cfg = config or PickConfig()
     t0 = robot.clock.now_s
     table_T_model = table_T_model_from_servo(model, servo)
-    target = grasp_hand_pose(model, grasp, table_T_model, config=cfg)
-    top = top_height_m(
-        model.depth, grasp, half_span_m=cfg.top_half_span_m, half_width_m=cfg.top_half_width_m
-    )
-    top_z = float(target.position_m[2]) + cfg.grasp_depth_m if top is None else top
+    top_z = _grasp_top_m(model, grasp, cfg)
+    target = _hand_pose_below(grasp, table_T_model, top_z, cfg)
     outcome, evidence = execute_grasp(robot, target, object_top_z_m=top_z, config=cfg)
     return PickResult(
         outcome=outcome,
@@ -331,13 +341,9 @@ def locate_and_pick(
         )
         return failed, None
     picked = pick(robot, model, servo, grasp_index=grasp_index, grasp=grasp, config=config)
-    total = robot.clock.now_s - t0
-    return PickResult(
-        outcome=picked.outcome,
-        grasp_index=picked.grasp_index,
-        table_T_grasp=picked.table_T_grasp,
-        table_T_model=picked.table_T_model,
-        robot_time_s=total,
+    return dataclasses.replace(
+        picked,
+        robot_time_s=robot.clock.now_s - t0,  # the servo's time too
         evidence={**picked.evidence, "servo_iterations": float(servo.iterations)},
     ), servo
 
