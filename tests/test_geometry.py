@@ -60,3 +60,14 @@ def test_pose_dict_round_trip_and_validation() -> None:
         Pose(position_m=np.array([0.0, float("nan"), 0.0]))
     with pytest.raises(ValueError, match="quat_wxyz"):
         Pose(quat_wxyz=np.zeros(4))
+
+
+def test_a_pose_owns_its_arrays() -> None:
+    """A pose made from a buffer that later changes (a simulator's state) keeps its value."""
+    position = np.array([0.1, 0.2, 0.3])
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    pose = Pose(position_m=position, quat_wxyz=quat)
+    position[:] = 9.0
+    quat[:] = [0.0, 1.0, 0.0, 0.0]
+    assert np.allclose(pose.position_m, [0.1, 0.2, 0.3])
+    assert np.allclose(pose.quat_wxyz, [1.0, 0.0, 0.0, 0.0])

@@ -12,7 +12,8 @@ FloatArray = NDArray[np.float64]
 
 
 def _as_vec(values: object, n: int, name: str) -> FloatArray:
-    arr = np.asarray(values, dtype=np.float64).reshape(-1)
+    # A copy: a pose made from a live buffer (MuJoCo's site_xpos) must not move with it.
+    arr = np.array(values, dtype=np.float64).reshape(-1)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be {n} finite numbers, got {values!r}")
     return arr
