@@ -58,3 +58,7 @@ class MultipleObjectsError(ProposalError):
 
 class LocalizationError(MocError):
     """A registered object could not be found in the image (absent, occluded or out of view)."""
+
+
+class NoGraspError(MocError):
+    """No grasp of the gripper fits the object (too wide for every finger setting)."""

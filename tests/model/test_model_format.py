@@ -103,6 +103,8 @@ def _full_model(seed: int = 0) -> ObjectModel:
             score=float(mu),
             prior_successes=float(mu),
             prior_failures=float(1.0 - mu),
+            # Proposals for two finger settings; even ones do not record theirs.
+            finger_gap_m=(0.024, 0.068) if k % 2 else None,
         )
         for k, mu in enumerate(rng.uniform(0, 1, 8))
     )
@@ -540,6 +542,19 @@ def test_attempt_on_a_missing_proposal(written: Path) -> None:
     assert _rejected(written) == (
         "grasps.yaml: field 'attempts[1].grasp_index' is 99 but there are only 8 proposals"
     )
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        ([0.05, 0.04], "must be [closed, open] with 0 <= closed < open, got [0.05, 0.04]"),
+        ([0.02], "must be a list of 2 numbers, got [0.02]"),
+        ("wide", "must be a list of 2 numbers, got 'wide'"),
+    ],
+)
+def test_bad_finger_gap_names_the_proposal(written: Path, bad: object, message: str) -> None:
+    _edit_section(written, "grasps.yaml", lambda d: d["proposals"][2].update(finger_gap_m=bad))
+    assert _rejected(written) == f"grasps.yaml: field 'proposals[2].finger_gap_m' {message}"
 
 
 def test_model_rejects_bad_arrays_when_built() -> None:

@@ -182,3 +182,33 @@ def test_thin_utensil_like_bar_is_grasped_across_its_width(robot: SimRobot) -> N
     assert grip.holding and grip.width_m == pytest.approx(0.012, abs=2e-3)
     robot.move_hand(crane_pose(0.0, 0.0, 0.15, math.pi / 2))
     assert robot.workcell.object_pose(instance).position_m[2] > 0.12
+
+
+def test_the_operator_moves_the_fingers_to_a_wider_slot(robot: SimRobot) -> None:
+    """Slot 2 widens the gap by 19 mm: a 60 mm box too wide for slot 1 is then held."""
+    assert robot.fingers.gap_m == pytest.approx((0.005, 0.049))
+    instance = robot.workcell.add_object("box:60x40x60", x_m=0.0, y_m=0.1, yaw_rad=0.0)
+    robot.move_hand(crane_pose(0.0, 0.1, 0.20, 0.0))
+    human_t0 = robot.operator.clock.now_s
+    robot.operator.change_fingers("slot-2")
+    assert robot.operator.clock.now_s - human_t0 == pytest.approx(
+        robot.operator.FINGER_CHANGE_TIME_S
+    )
+    assert robot.fingers.gap_m == pytest.approx((0.024, 0.068))
+    robot.open_gripper()
+    assert robot.workcell.finger_width_m() == pytest.approx(0.068, abs=1e-3)
+    robot.operator.change_fingers("slot-2")  # already there: no time spent
+    assert robot.operator.clock.now_s - human_t0 == pytest.approx(
+        robot.operator.FINGER_CHANGE_TIME_S
+    )
+    robot.move_hand(crane_pose(0.0, 0.1, 0.03, 0.0))
+    grip = robot.close_gripper()
+    assert grip.holding and grip.width_m == pytest.approx(0.060, abs=2e-3)
+    assert not robot.workcell.in_hand(instance)  # closed on it, still on the table
+    robot.move_hand(crane_pose(0.0, 0.1, 0.20, 0.0))
+    assert robot.workcell.held_object() == instance and robot.workcell.in_hand(instance)
+    robot.open_gripper()
+    robot.workcell.settle()
+    assert not robot.workcell.in_hand(instance)
+    with pytest.raises(ConfigError, match="slot-1, slot-2, slot-3, slot-4"):
+        robot.operator.change_fingers("slot-9")

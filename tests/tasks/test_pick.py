@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from moc.errors import ConfigError
-from moc.geometry import Pose, crane_yaw
-from moc.model import ObjectModel, read_model, write_model
+from moc.geometry import Pose, crane_pose, crane_yaw
+from moc.model import GraspData, ObjectModel, read_model, write_model
 from moc.perception.registration import registered_frame
 from moc.scan.basic import scan_object
 from moc.sim.robot import SimRobot
@@ -21,12 +21,17 @@ from moc.sim.workflows import servo_height_m
 from moc.tasks.learn import LearnResult, best_grasp_index, learn_grasps
 from moc.tasks.pick import (
     PICK_OUTCOMES,
+    START_OFFSET_M,
     PickConfig,
     PickResult,
     axis_grasp,
     locate_and_pick,
     place,
+    servo_view,
+    start_gate_m,
+    view_change,
 )
+from moc.tasks.servo import servo_to_object
 
 # A textured 3.1 x 6.1 x 6.5 cm box (proc:box:6). A plain one-colour box is not localized:
 # its template is mostly table texture, which stays where the box was scanned.
@@ -71,6 +76,8 @@ def test_a_box_is_picked_and_placed_within_a_centimetre(
     assert picked.outcome == "success", picked.evidence
     assert robot.workcell.held_object() == robot.operator.instance(BOX)
     assert picked.evidence["lifted_width_m"] == pytest.approx(0.031, abs=0.004)
+    # The camera's look from the servo's view: the box is no longer standing there.
+    assert picked.evidence["camera_view_change"] > PickConfig().look_back_min_change
     target = (-0.03, 0.12, -0.4)
     seconds = place(
         robot,
@@ -127,9 +134,7 @@ def test_self_labels_agree_with_the_simulator_on_scripted_grasps(
             config=config,
         )
         assert picked.outcome in PICK_OUTCOMES
-        truly_held = robot.workcell.held_object() == instance and (
-            robot.workcell.object_pose(instance).position_m[2] > 0.05
-        )
+        truly_held = robot.workcell.in_hand(instance)
         verdicts[name] = (picked.success, truly_held, picked.outcome)
         robot.open_gripper()
         robot.operator.reset_object(BOX)
@@ -153,7 +158,7 @@ def test_learning_records_every_attempt_and_resumes(
     agree: list[bool] = []
 
     def check(number: int, result: PickResult) -> None:
-        held = robot.workcell.held_object() == instance
+        held = robot.workcell.in_hand(instance)
         agree.append(result.success == held)
 
     def learn(start: ObjectModel, budget: int, **extra: object) -> LearnResult:
@@ -185,3 +190,83 @@ def test_learning_records_every_attempt_and_resumes(
     assert second.model.grasps.attempts[: len(grasps.attempts)] == grasps.attempts
     assert len(second.model.grasps.attempts) == len(grasps.attempts) + second.attempts
     assert best_grasp_index(second.model) in range(len(model.grasps.proposals))
+
+
+@pytest.mark.slow
+def test_learning_over_some_arms_stops_when_they_lift_nothing(
+    scanned: tuple[SimRobot, ObjectModel],
+) -> None:
+    """arms restricts learning to some proposals; stop_after_failures ends a hopeless set."""
+    robot, model = scanned
+    robot.operator.place_object(BOX, x_m=0.0, y_m=0.02, yaw_rad=0.2)
+    good = axis_grasp(model)
+    # The fingers close on the table beside it, on either side.
+    beside = (replace(good, x_m=good.x_m + 0.07), replace(good, x_m=good.x_m - 0.07))
+    three = replace(model, grasps=GraspData(proposals=(good, *beside)))
+
+    def learn(start: ObjectModel, arms: list[int], **extra: object) -> LearnResult:
+        return learn_grasps(
+            robot,
+            robot.operator,
+            start,
+            object_name=BOX,
+            start_xy_m=(0.0, 0.02),
+            height_m=servo_height_m(model),
+            algorithm="pcb",
+            arms=arms,
+            **extra,  # type: ignore[arg-type]
+        )
+
+    # pcb would try the other arm next; one failure with nothing lifted ends it here.
+    hopeless = learn(three, [1, 2], budget=10, stop_after_failures=1)
+    assert hopeless.state == "no_success" and hopeless.attempts == 1
+    (first,) = hopeless.model.grasps.attempts
+    assert first.grasp_index in (1, 2) and first.outcome == "failure"
+    assert hopeless.chosen_index is None
+    # The other arm, resumed from that model: its attempt is kept, the new ones are on 0.
+    resumed = learn(hopeless.model, [0], budget=3, stop_after_failures=1)
+    attempts = resumed.model.grasps.attempts
+    assert attempts[0] == first
+    assert {a.grasp_index for a in attempts[1:]} == {0} and resumed.successes >= 1
+    estimates = {e.grasp_index: e for e in resumed.model.grasps.estimates}
+    assert (estimates[first.grasp_index].successes, estimates[first.grasp_index].failures) == (0, 1)
+    assert estimates[0].successes == resumed.successes
+    with pytest.raises(ConfigError, match="arms must be"):
+        learn(three, [0, 0], budget=1)
+    with pytest.raises(ConfigError, match=r"arms must be proposal indices in \[0, 3\)"):
+        learn(three, [3], budget=1)
+
+
+@pytest.mark.slow
+def test_the_camera_look_sees_an_object_that_stayed(
+    scanned: tuple[SimRobot, ObjectModel],
+) -> None:
+    """The look-back check: the same view with the box still there barely changes; with
+    the box gone, much of it does."""
+    robot, model = scanned
+    robot.operator.place_object(BOX, x_m=-0.02, y_m=0.05, yaw_rad=1.0)
+    servo = servo_to_object(
+        robot,
+        model.registration,
+        start_xy_m=(-0.02, 0.05),
+        yaw_rad=0.0,
+        height_m=servo_height_m(model),
+    )
+    before = servo_view(robot, servo)
+    robot.move_hand(crane_pose(0.1, -0.1, 0.3, 0.0))  # away and back, as a pick does
+    stayed = view_change(before, servo_view(robot, servo))
+    assert stayed < PickConfig().look_back_min_change / 3
+    robot.operator.place_object(BOX, x_m=0.15, y_m=-0.15, yaw_rad=0.0)
+    gone = view_change(before, servo_view(robot, servo))
+    assert gone > 3 * PickConfig().look_back_min_change
+    with pytest.raises(ConfigError, match="views differ in size"):
+        view_change(before, before[:-1])
+
+
+def test_the_servo_start_gate_widens_with_a_tall_objects_parallax() -> None:
+    """An 18 cm box seen from 52 cm lands 1.5 times as far out: the gate grows with it."""
+    assert start_gate_m(None, 0.52) == pytest.approx(START_OFFSET_M)
+    assert start_gate_m(0.0, 0.52) == pytest.approx(START_OFFSET_M)
+    assert start_gate_m(0.18, 0.52) == pytest.approx(START_OFFSET_M * 0.52 / 0.34)
+    assert start_gate_m(0.40, 0.52) == pytest.approx(2 * START_OFFSET_M)  # capped
+    assert start_gate_m(0.60, 0.52) == pytest.approx(START_OFFSET_M)  # above the camera

@@ -167,6 +167,11 @@ def encode_model(model: ObjectModel) -> dict[str, bytes]:
                     "score": p.score,
                     "prior_successes": p.prior_successes,
                     "prior_failures": p.prior_failures,
+                    **(
+                        {}
+                        if p.finger_gap_m is None
+                        else {"finger_gap_m": Flow([p.finger_gap_m[0], p.finger_gap_m[1]])}
+                    ),
                 }
                 for p in grasps.proposals
             ],
@@ -577,6 +582,19 @@ def _parse_depth(reader: _Reader) -> DepthData | None:
         )
 
 
+def _finger_gap(entry: Fields) -> tuple[float, float] | None:
+    """A proposal's optional finger_gap_m: [closed, open] metres, closed < open."""
+    if entry.get("finger_gap_m", None) is None:
+        return None
+    closed, opened = entry.numbers("finger_gap_m", 2)
+    if not 0.0 <= closed < opened:
+        raise entry.error(
+            "finger_gap_m",
+            f"must be [closed, open] with 0 <= closed < open, got {[closed, opened]}",
+        )
+    return (closed, opened)
+
+
 def _parse_grasps(reader: _Reader) -> GraspData:
     reader.require(GRASPS_YAML)
     spec = reader.yaml(GRASPS_YAML)
@@ -588,6 +606,7 @@ def _parse_grasps(reader: _Reader) -> GraspData:
             score=p.number("score"),
             prior_successes=p.number("prior_successes", min_value=0.0),
             prior_failures=p.number("prior_failures", min_value=0.0),
+            finger_gap_m=_finger_gap(p),
         )
         for p in spec.items("proposals")
     )

@@ -395,12 +395,27 @@ class GraspProposal:
     score: float
     prior_successes: float = 0.0
     prior_failures: float = 0.0
+    # (closed, open) gap between the fingers this grasp is for, metres; None: not recorded
+    # (the default fingers).
+    finger_gap_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("x_m", "y_m", "theta_rad", "score"):
             _set(self, name, _number(getattr(self, name), f"GraspProposal.{name}"))
         for name in ("prior_successes", "prior_failures"):
             _set(self, name, _number(getattr(self, name), f"GraspProposal.{name}", min_value=0))
+        if self.finger_gap_m is not None:
+            gap = tuple(self.finger_gap_m)
+            if len(gap) != 2:
+                raise ModelFormatError(f"GraspProposal.finger_gap_m must be 2 numbers, got {gap}")
+            closed = _number(gap[0], "GraspProposal.finger_gap_m[0]", min_value=0)
+            opened = _number(gap[1], "GraspProposal.finger_gap_m[1]", min_value=0)
+            if not closed < opened:
+                raise ModelFormatError(
+                    "GraspProposal.finger_gap_m must be (closed, open) with closed < open, "
+                    f"got {gap}"
+                )
+            _set(self, "finger_gap_m", (closed, opened))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -24,6 +24,7 @@ Prior pseudo-counts for the grasp learner: S = μ, F = 1 − μ.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -37,12 +38,17 @@ from moc.perception.heightmap import HeightMap
 
 __all__ = [
     "GRASP_ANGLES_RAD",
+    "Fingers",
     "GraspConfig",
     "ObjectFrame",
+    "finger_clearance_m",
+    "finger_offset_cells",
+    "fitting_proposals",
     "grasp_filters",
     "grasp_scores",
     "object_frame",
     "propose_grasps",
+    "top_height_m",
 ]
 
 GRASP_ANGLES_RAD: tuple[float, ...] = (0.0, math.pi / 4.0, math.pi / 2.0, 3.0 * math.pi / 4.0)
@@ -68,6 +74,45 @@ class GraspConfig:
             raise ConfigError(f"finger_offset_cells must be >= 1, got {self.finger_offset_cells}")
         if self.min_object_height_m < 0:
             raise ConfigError("min_object_height_m must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Fingers:
+    """A parallel gripper's two fingers seen from above; lengths in metres.
+
+    Defaults: Baxter's electric gripper with standard narrow fingers in the innermost slot
+    (5 mm closed gap, 44 mm stroke; finger box 13.5 mm along the closing axis, 10 mm across).
+    """
+
+    closed_gap_m: float = 0.005
+    open_gap_m: float = 0.049
+    thickness_m: float = 0.0135  # along the closing axis
+    width_m: float = 0.01  # across it
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.closed_gap_m < self.open_gap_m:
+            raise ConfigError(
+                f"Fingers need 0 <= closed_gap_m < open_gap_m, got {self.closed_gap_m} and "
+                f"{self.open_gap_m}"
+            )
+        if not (self.thickness_m > 0.0 and self.width_m > 0.0):
+            raise ConfigError("Fingers.thickness_m and width_m must be > 0")
+
+    @property
+    def gap_m(self) -> tuple[float, float]:
+        """(closed, open) gap between the fingers' inner faces."""
+        return (self.closed_gap_m, self.open_gap_m)
+
+
+def finger_offset_cells(open_gap_m: float, cell_m: float) -> int:
+    """Cells from a grasp's centre to its filter's finger cells for fingers opening to open_gap_m.
+
+    The last whole cell inside half the gap, at least 1: the reference's 3×3 filters for
+    Baxter's 4.9 cm opening on 1 cm cells, wider filters for wider finger slots.
+    """
+    if open_gap_m <= 0 or cell_m <= 0:
+        raise ConfigError(f"open_gap_m and cell_m must be > 0, got {open_gap_m} and {cell_m}")
+    return max(1, round(open_gap_m / 2.0 / cell_m) - 1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -247,3 +292,210 @@ def propose_grasps(
         )
         for i in order
     ]
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Rect:
+    """A rectangle on the table turned by theta_rad: along_m (low, high) along
+    (cos θ, sin θ) from centre_xy_m, ±half_across_m across."""
+
+    centre_xy_m: tuple[float, float]
+    theta_rad: float
+    along_m: tuple[float, float]
+    half_across_m: float
+
+    def grown(self, by_m: float) -> _Rect:
+        """The rectangle with every side moved out by by_m."""
+        low, high = self.along_m
+        return dataclasses.replace(
+            self, along_m=(low - by_m, high + by_m), half_across_m=self.half_across_m + by_m
+        )
+
+    def contains(self, x_m: NDArray[np.float64], y_m: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Which of the points (x, y) (any broadcastable shapes) lie inside."""
+        c, s_ = math.cos(self.theta_rad), math.sin(self.theta_rad)
+        dx, dy = x_m - self.centre_xy_m[0], y_m - self.centre_xy_m[1]
+        along, across = dx * c + dy * s_, -dx * s_ + dy * c
+        low, high = self.along_m
+        return np.asarray((along >= low) & (along <= high) & (np.abs(across) <= self.half_across_m))
+
+
+def _between_rect(grasp: GraspProposal, half_span_m: float, half_width_m: float) -> _Rect:
+    """What a grasp's fingers close on: half_span_m along its closing axis, half_width_m across."""
+    return _Rect(
+        centre_xy_m=(grasp.x_m, grasp.y_m),
+        theta_rad=grasp.theta_rad,
+        along_m=(-half_span_m, half_span_m),
+        half_across_m=half_width_m,
+    )
+
+
+def _cells_in(depth: DepthData, rect: _Rect) -> NDArray[np.bool_]:
+    """Height-map cells (H, W) whose centre is in rect (at least the nearest cells)."""
+    rows, cols = depth.heightmap_m.shape
+    ys = depth.origin_xy_m[1] + depth.cell_m * np.arange(rows, dtype=np.float64)
+    xs = depth.origin_xy_m[0] + depth.cell_m * np.arange(cols, dtype=np.float64)
+    half = depth.cell_m / 2.0
+    low, high = rect.along_m
+    if high - low < depth.cell_m:
+        mid = (low + high) / 2.0
+        low, high = min(low, mid - half), max(high, mid + half)
+    wide = dataclasses.replace(
+        rect, along_m=(low, high), half_across_m=max(rect.half_across_m, half)
+    )
+    return wide.contains(xs[None, :], ys[:, None])
+
+
+def _cells_max(depth: DepthData, rect: _Rect) -> float | None:
+    """The highest height-map cell in rect (_cells_in); None if none is known."""
+    values = depth.heightmap_m[_cells_in(depth, rect)]
+    values = values[np.isfinite(values)]
+    return float(values.max()) if len(values) else None
+
+
+def _raised_patches(depth: DepthData, config: GraspConfig, min_cells: int = 3) -> NDArray[np.bool_]:
+    """Cells of the raised 8-connected patches of at least min_cells cells (H, W): the
+    object's parts, without the single cells range noise raises on the table."""
+    grid = np.asarray(depth.heightmap_m, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        above = np.isfinite(grid) & (grid > config.min_object_height_m)
+    count, labels = cv2.connectedComponents(above.astype(np.uint8), connectivity=8)
+    sizes = np.bincount(labels[above], minlength=count)
+    keep = np.nonzero(sizes >= min_cells)[0]
+    return np.isin(labels, keep[keep > 0]) & above
+
+
+def _points_top(depth: DepthData, rect: _Rect) -> float | None:
+    """The second-highest raster point in rect (so one outlier reading does not decide);
+    None without points there."""
+    cloud = np.asarray(depth.pointcloud_m, dtype=np.float64)
+    if not len(cloud):
+        return None
+    z = np.sort(cloud[rect.contains(cloud[:, 0], cloud[:, 1]), 2])
+    z = z[np.isfinite(z)]
+    if not len(z):
+        return None
+    return float(z[-2] if len(z) >= 2 else z[-1])
+
+
+def top_height_m(
+    depth: DepthData | None, grasp: GraspProposal, *, half_span_m: float, half_width_m: float
+) -> float | None:
+    """The highest height-map value between a grasp's open fingertips; None if unknown.
+
+    The region is the rectangle half_span_m along the closing axis (hand x at θ) and
+    half_width_m across it around the model-frame grasp centre: what the fingers will close
+    on, not what lies beside them.
+    """
+    if depth is None:
+        return None
+    return _cells_max(depth, _between_rect(grasp, half_span_m, half_width_m))
+
+
+def _top_between(depth: DepthData, grasp: GraspProposal, fingers: Fingers) -> float | None:
+    """top_height_m between these fingers, 1.5 mm inside their open faces."""
+    return top_height_m(
+        depth,
+        grasp,
+        half_span_m=fingers.open_gap_m / 2.0 - 0.0015,
+        half_width_m=fingers.width_m / 2,
+    )
+
+
+def finger_clearance_m(
+    depth: DepthData,
+    grasp: GraspProposal,
+    fingers: Fingers,
+    *,
+    grasp_depth_m: float,
+    min_grasp_z_m: float = 0.0,
+    margin_m: float = 0.003,
+    point_noise_m: float = 0.015,
+) -> float | None:
+    """How far above the map under either open finger the fingertips stop; None if unknown.
+
+    The fingertips go grasp_depth_m below the top between the fingers (not below
+    min_grasp_z_m); each finger's footprint is widened by margin_m for the error of the
+    localization. What stands under a finger is the higher of the cells there (centres
+    inside) and the raster's points there (within half a cell more, the lines' spacing)
+    less point_noise_m (3σ of the IR's noise): a cell only partly over an object averages
+    the object down, so at a tall object's edge only the points show it. Negative: a finger
+    lands on the object (a jam).
+    """
+    top = _top_between(depth, grasp, fingers)
+    if top is None:
+        return None
+    z_m = max(min_grasp_z_m, top - grasp_depth_m)
+    inner, outer = fingers.open_gap_m / 2.0, fingers.open_gap_m / 2.0 + fingers.thickness_m
+    heights: list[float] = []
+    for turn in (0.0, math.pi):
+        finger = _Rect(
+            centre_xy_m=(grasp.x_m, grasp.y_m),
+            theta_rad=grasp.theta_rad + turn,
+            along_m=(inner, outer),
+            half_across_m=fingers.width_m / 2.0,
+        ).grown(margin_m)
+        cells = _cells_max(depth, finger)
+        # The raster's lines are a cell apart: an edge between two lines is up to half a
+        # cell nearer than the nearest line shows it, in any direction the finger turns.
+        points = _points_top(depth, finger.grown(depth.cell_m / 2.0))
+        if cells is not None:
+            heights.append(cells)
+        if points is not None:
+            heights.append(points - point_noise_m)
+    # A finger off the map is over the table beyond the scanned area.
+    return z_m - (max(heights) if heights else 0.0)
+
+
+def fitting_proposals(
+    depth: DepthData,
+    fingers: Fingers,
+    *,
+    grasp_depth_m: float,
+    min_grasp_z_m: float = 0.0,
+    min_clearance_m: float = -0.003,
+    margin_m: float = 0.003,
+    min_top_m: float = 0.01,
+    min_top_fraction: float = 0.4,
+    config: GraspConfig | None = None,
+) -> list[GraspProposal]:
+    """propose_grasps for these fingers, keeping only grasps whose fingers can reach down.
+
+    The filters' finger cells follow the open gap (finger_offset_cells); a grasp is kept when
+    something stands between the fingers (above min_object_height_m) and neither open finger
+    comes down on the object (finger_clearance_m >= min_clearance_m, each finger's footprint
+    widened by margin_m). "Something" is a cell
+    of a raised patch of 3 cells or more: range noise raises single cells on the table. Best
+    first; empty when the object is too wide for these fingers everywhere. Each grasp records the fingers' gap.
+    """
+    base = config or GraspConfig()
+    cfg = GraspConfig(
+        search_cells=base.search_cells,
+        diagonal_scale=base.diagonal_scale,
+        finger_offset_cells=finger_offset_cells(fingers.open_gap_m, depth.cell_m),
+        min_object_height_m=base.min_object_height_m,
+    )
+    patches = _raised_patches(depth, cfg)
+    if not patches.any():
+        return []
+    low_top_m = max(min_top_m, min_top_fraction * float(np.nanmax(depth.heightmap_m[patches])))
+    half_span_m = fingers.open_gap_m / 2.0 - 0.0015
+    kept: list[GraspProposal] = []
+    for grasp in propose_grasps(depth, config=cfg):
+        between = _cells_in(depth, _between_rect(grasp, half_span_m, fingers.width_m / 2.0))
+        if not np.any(patches & between):  # nothing but table (or a noise cell) there
+            continue
+        top = _top_between(depth, grasp, fingers)
+        if top is None or top < low_top_m:
+            continue
+        clearance = finger_clearance_m(
+            depth,
+            grasp,
+            fingers,
+            grasp_depth_m=grasp_depth_m,
+            min_grasp_z_m=min_grasp_z_m,
+            margin_m=margin_m,
+        )
+        if clearance is not None and clearance >= min_clearance_m:
+            kept.append(dataclasses.replace(grasp, finger_gap_m=fingers.gap_m))
+    return kept

@@ -25,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from moc.errors import ConfigError
 from moc.geometry import FloatArray, Pose, matrix_to_quat
+from moc.perception.grasps import Fingers
 
 JOINT_NAMES: tuple[str, ...] = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 
@@ -92,6 +94,29 @@ GRIPPER_MASS_KG = 0.3
 # prismatic joints travel 2 x 20.833 mm); each finger moves half of it.
 GRIPPER_STROKE_M = 0.044
 HAND_SITE_Z_M = GRIPPER_BASE_Z_M + FINGER_JOINT_Z_M + FINGER_LENGTH_M  # right_hand -> finger ends
+# The gripper base has finger slots 9.5 mm apart (rethink_electric_gripper.xacro: the finger
+# offset is (slot - 1) * 0.0095 m): each slot further out widens the gap by 19 mm. The
+# closed gap in the innermost slot is this simulation's choice (SimConfig).
+FINGER_SLOT_PITCH_M = 0.0095
+FINGER_SLOTS: tuple[str, ...] = ("slot-1", "slot-2", "slot-3", "slot-4")
+
+
+def finger_slot_gap_m(slot: str, *, innermost_closed_gap_m: float = 0.005) -> float:
+    """The closed finger gap with both fingers in a slot; ConfigError listing the slots."""
+    if slot not in FINGER_SLOTS:
+        raise ConfigError(f"unknown finger slot {slot!r}; choose from {', '.join(FINGER_SLOTS)}")
+    return innermost_closed_gap_m + 2.0 * FINGER_SLOT_PITCH_M * FINGER_SLOTS.index(slot)
+
+
+def finger_geometry(closed_gap_m: float) -> Fingers:
+    """The fingers as moc.perception sees them, with the given closed gap."""
+    return Fingers(
+        closed_gap_m=closed_gap_m,
+        open_gap_m=closed_gap_m + GRIPPER_STROKE_M,
+        thickness_m=FINGER_THICKNESS_M,
+        width_m=FINGER_DEPTH_M,
+    )
+
 
 # Sensor placements in Baxter's right_hand frame (baxter_simple.urdf joints right_hand_camera
 # and right_hand_range); both look along right_hand +z.

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import FloatArray, Pose, crane_pose
+from moc.perception.grasps import Fingers
 from moc.robot.clock import Clock, TimeModel, joint_move_time_s
 from moc.sim import baxter
 from moc.sim.ik import IKSolver
@@ -62,6 +63,8 @@ class SimOperator:
 
     PLACE_TIME_S = 6.0
     RESET_TIME_S = 10.0
+    # Unscrew both fingers, move them to other slots, screw them back (chosen, not measured).
+    FINGER_CHANGE_TIME_S = 120.0
 
     def __init__(self, workcell: Workcell) -> None:
         """An operator working on workcell."""
@@ -69,6 +72,8 @@ class SimOperator:
         self._workcell = workcell
         self._instances: dict[str, str] = {}
         self._placed: dict[str, tuple[float, float, float]] = {}
+        # The workcell starts with the fingers in the innermost slot.
+        self.innermost_gap_m = workcell.config.finger_closed_width_m
 
     def instance(self, name: str) -> str:
         """The workcell instance name of an object this operator placed (or the name itself)."""
@@ -89,6 +94,14 @@ class SimOperator:
             self._instances[name] = wc.add_object(name, x_m=x_m, y_m=y_m, yaw_rad=yaw_rad)
         self._placed[name] = (x_m, y_m, yaw_rad)
         self.clock.advance(self.PLACE_TIME_S)
+
+    def change_fingers(self, slot: str) -> None:
+        """Move the gripper's fingers to another slot (moc.sim.baxter.FINGER_SLOTS)."""
+        gap = baxter.finger_slot_gap_m(slot, innermost_closed_gap_m=self.innermost_gap_m)
+        if abs(gap - self._workcell.config.finger_closed_width_m) < 1e-9:
+            return
+        self._workcell.set_finger_closed_width(gap)
+        self.clock.advance(self.FINGER_CHANGE_TIME_S)
 
     def reset_object(self, name: str) -> None:
         """Put the named object back where it was last placed."""
@@ -293,6 +306,11 @@ class SimRobot:
         self.clock.advance(duration)
         return samples
 
+    @property
+    def fingers(self) -> Fingers:
+        """The gripper's fingers as they are now mounted."""
+        return baxter.finger_geometry(self.workcell.config.finger_closed_width_m)
+
     def open_gripper(self) -> None:
         """Open the gripper fully (physics runs, so a held object drops)."""
         self.workcell.run_gripper(closed=False)
@@ -303,5 +321,5 @@ class SimRobot:
         force_n = self.workcell.run_gripper(closed=True)
         self.clock.advance(self.time_model.gripper_time_s)
         width_m = self.workcell.finger_width_m()
-        holding = width_m > self.config.finger_closed_width_m + HOLDING_MARGIN_M
+        holding = width_m > self.workcell.config.finger_closed_width_m + HOLDING_MARGIN_M
         return GripResult(width_m=width_m, holding=holding, force_n=force_n if holding else 0.0)

@@ -7,6 +7,7 @@ recompiles the model and carries the arm, gripper and other objects' state acros
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -83,9 +84,9 @@ class SimConfig:
                 "range_mount_error_m must be 3 values (x, y, z) of at most 0.02 m each, "
                 f"got {self.range_mount_error_m}"
             )
-        if not 0.0 <= self.finger_closed_width_m <= 0.06:
+        if not 0.0 <= self.finger_closed_width_m <= 0.07:
             raise ConfigError(
-                f"finger_closed_width_m must be in [0, 0.06], got {self.finger_closed_width_m}"
+                f"finger_closed_width_m must be in [0, 0.07], got {self.finger_closed_width_m}"
             )
         if self.gripper_force_n <= 0:
             raise ConfigError("gripper_force_n must be > 0")
@@ -323,6 +324,11 @@ class Workcell:
                     d.ctrl[a] = state[key][0][0]
         mujoco.mj_forward(self.model, self.data)
 
+    def set_finger_closed_width(self, closed_width_m: float) -> None:
+        """Move both fingers to other slots (a new closed gap); the rest of the state is kept."""
+        self.config = dataclasses.replace(self.config, finger_closed_width_m=closed_width_m)
+        self._compile(self._save_state())
+
     # ------------------------------------------------------------------ objects
     def objects(self) -> list[str]:
         """Instance names of every object in the workcell."""
@@ -518,6 +524,30 @@ class Workcell:
             if len(fingers) == 2:
                 return name
         return None
+
+    def in_hand(self, instance: str, *, min_lift_m: float = 0.03, reach_m: float = 0.12) -> bool:
+        """Simulator truth for "picked": the gripper is closed and the object hangs off the
+        table (raised over min_lift_m, touching no table) within reach_m of the hand across.
+
+        Unlike held_object this does not need both fingers in contact at this instant: a
+        curved object (a banana) can be carried wedged against one finger.
+        """
+        if not self.gripper_closed():
+            return False
+        pose = self.object_pose(instance)  # ConfigError for an unknown instance
+        if float(pose.position_m[2]) <= min_lift_m:
+            return False
+        d = self.data
+        for c in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[c]), int(d.contact.geom2[c])
+            if self._table_geom in (g1, g2) and instance in (
+                self._geom_object.get(g1),
+                self._geom_object.get(g2),
+            ):
+                return False
+        # Across only: a tall object held at its top has its origin far below the hand.
+        hand = self.hand_pose().position_m
+        return float(np.linalg.norm(pose.position_m[:2] - hand[:2])) <= reach_m
 
     # ------------------------------------------------------------------ motion
     def path_contacts(self, path_q: list[FloatArray]) -> tuple[list[str], list[str]]:

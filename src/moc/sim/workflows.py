@@ -16,15 +16,17 @@ import numpy as np
 from moc.errors import ConfigError
 from moc.fileio import moc_cache_dir
 from moc.geometry import Pose
-from moc.model import CONTINUOUS_SYMMETRY, ObjectModel, read_model, write_model
+from moc.model import CONTINUOUS_SYMMETRY, GraspData, ObjectModel, read_model, write_model
 from moc.perception.detector import Detector
+from moc.perception.grasps import Fingers
 from moc.perception.registration import registered_frame, servo_template
 from moc.scan.basic import scan_object
+from moc.sim import baxter
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.tasks.learn import LearnResult, best_grasp_index, learn_grasps
-from moc.tasks.pick import PickResult, locate_and_pick
+from moc.tasks.pick import PickConfig, PickResult, fit_fingers, locate_and_pick
 from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
 from moc.tasks.servo import ServoResult, servo_to_object
 
@@ -209,6 +211,7 @@ def _grasp_summary(model: ObjectModel, index: int) -> dict[str, object]:
         "y_m": round(grasp.y_m, 4),
         "theta_deg": round(math.degrees(grasp.theta_rad), 1),
         "score": round(grasp.score, 3),
+        "finger_gap_m": None if grasp.finger_gap_m is None else list(grasp.finger_gap_m),
         "learned": None
         if estimate is None
         else {
@@ -236,10 +239,11 @@ def pick_in_sim(
     robot = SimRobot(SimConfig(seed=seed))
     try:
         start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
+        model = fit_grasps(robot, model)
         index = best_grasp_index(model)
         result, _ = pick_with_model(robot, model, start, index)
         instance = robot.operator.instance(name)
-        held = robot.workcell.held_object() == instance
+        held = robot.workcell.in_hand(instance)
         return {
             "object": name,
             "model_id": model.metadata.id,
@@ -281,10 +285,11 @@ def learn_in_sim(
     agreed: list[bool] = []
     try:
         start = _place_and_detect(robot, model, name, np.random.default_rng(seed))
+        model = fit_grasps(robot, model)
         instance = robot.operator.instance(name)
 
         def attempt(number: int, result: PickResult) -> None:
-            agreed.append((robot.workcell.held_object() == instance) == result.success)
+            agreed.append(robot.workcell.in_hand(instance) == result.success)
             if progress is not None:
                 progress("learn", number, budget)
 
@@ -331,10 +336,86 @@ def servo_fallback_heights_m(model: ObjectModel) -> list[float]:
     )
 
 
+# Learning moves to wider fingers after this many attempts with the mounted ones all fail.
+ESCALATE_AFTER_FAILURES = 8
+
+
+def slot_fingers(robot: SimRobot) -> dict[str, Fingers]:
+    """The fingers of every slot of the robot's gripper, innermost first."""
+    innermost = robot.operator.innermost_gap_m
+    return {
+        slot: baxter.finger_geometry(
+            baxter.finger_slot_gap_m(slot, innermost_closed_gap_m=innermost)
+        )
+        for slot in baxter.FINGER_SLOTS
+    }
+
+
+def slot_for_gap(robot: SimRobot, gap_m: tuple[float, float] | None) -> str:
+    """The slot whose fingers have this (closed, open) gap; None is the innermost slot."""
+    options = slot_fingers(robot)
+    if gap_m is None:
+        return next(iter(options))
+    for slot, fingers in options.items():
+        if (
+            abs(fingers.closed_gap_m - gap_m[0]) < 5e-4
+            and abs(fingers.open_gap_m - gap_m[1]) < 5e-4
+        ):
+            return slot
+    listed = ", ".join(
+        f"{s} ({f.closed_gap_m * 1000:.0f}-{f.open_gap_m * 1000:.0f} mm)"
+        for s, f in options.items()
+    )
+    raise ConfigError(
+        f"no finger slot gives a {gap_m[0] * 1000:.0f}-{gap_m[1] * 1000:.0f} mm gap; "
+        f"this gripper's slots: {listed}"
+    )
+
+
+def fit_grasps(robot: SimRobot, model: ObjectModel) -> ObjectModel:
+    """The model with grasps for the robot's finger slots.
+
+    A fresh scan's proposals (no attempts yet, made for no fingers in particular) are
+    replaced by those whose open fingers reach down beside the object, for every slot where
+    any do, best-fitting slot first (moc.tasks.pick.fit_fingers). A model with attempts, or whose
+    proposals already name their fingers, is returned as it is: its experiences stay valid.
+    NoGraspError when the object is too wide for every slot.
+    """
+    grasps = model.grasps
+    if model.depth is None or grasps.attempts or any(p.finger_gap_m for p in grasps.proposals):
+        return model
+    fitted = fit_fingers(model.depth, slot_fingers(robot))
+    proposals = tuple(p for _, group in fitted for p in group)
+    return dataclasses.replace(model, grasps=GraspData(proposals=proposals))
+
+
+def finger_groups(model: ObjectModel) -> list[tuple[tuple[float, float] | None, list[int]]]:
+    """The model's proposal indices grouped by the fingers they are for, in the order the
+    model lists them (fit_grasps lists the best-fitting fingers first)."""
+    groups: dict[tuple[float, float] | None, list[int]] = {}
+    for index, proposal in enumerate(model.grasps.proposals):
+        groups.setdefault(proposal.finger_gap_m, []).append(index)
+    return list(groups.items())
+
+
+def mount_fingers(robot: SimRobot, model: ObjectModel, grasp_index: int) -> None:
+    """Have the operator move the fingers to the slot a proposal is for (if not there)."""
+    robot.operator.change_fingers(
+        slot_for_gap(robot, model.grasps.proposals[grasp_index].finger_gap_m)
+    )
+
+
+def pick_config(robot: SimRobot) -> PickConfig:
+    """PickConfig for the fingers the robot has mounted now."""
+    return PickConfig(fingers=robot.fingers)
+
+
 def pick_with_model(
     robot: SimRobot, model: ObjectModel, start_xy_m: tuple[float, float], grasp_index: int
 ) -> tuple[PickResult, ServoResult | None]:
-    """locate_and_pick at the model's servo height, then its higher registration heights."""
+    """locate_and_pick at the model's servo height, then its higher registration heights,
+    with the fingers the grasp is for."""
+    mount_fingers(robot, model, grasp_index)
     return locate_and_pick(
         robot,
         model,
@@ -342,6 +423,7 @@ def pick_with_model(
         height_m=servo_height_m(model),
         fallback_heights_m=servo_fallback_heights_m(model),
         grasp_index=grasp_index,
+        config=pick_config(robot),
     )
 
 
@@ -356,19 +438,60 @@ def learn_with_model(
     seed: int,
     on_attempt: Callable[[int, PickResult], None] | None = None,
 ) -> LearnResult:
-    """learn_grasps with the sim operator, at the model's servo height and its fallbacks."""
-    return learn_grasps(
-        robot,
-        robot.operator,
-        model,
-        object_name=object_name,
-        start_xy_m=start_xy_m,
-        height_m=servo_height_m(model),
-        fallback_heights_m=servo_fallback_heights_m(model),
-        algorithm=algorithm,
-        budget=budget,
-        seed=seed,
-        on_attempt=on_attempt,
+    """learn_grasps with the sim operator, at the model's servo height and its fallbacks,
+    one finger slot at a time, in the model's order (finger_groups).
+
+    Wider fingers are mounted (human time) only when ESCALATE_AFTER_FAILURES attempts with
+    the narrower ones lifted nothing or their learner gave up; the budget is shared.
+    """
+    groups = finger_groups(model)
+    robot_t0, human_t0 = robot.clock.now_s, robot.operator.clock.now_s
+    current = model
+    made = successes = lost = 0
+    state = "budget"
+    for number, (gap, indices) in enumerate(groups):
+        if made + lost >= budget:
+            break
+        robot.operator.change_fingers(slot_for_gap(robot, gap))
+        last = number == len(groups) - 1
+        done = made + lost
+
+        def forward(n: int, result: PickResult, done: int = done) -> None:
+            if on_attempt is not None:
+                on_attempt(done + n, result)
+
+        learned = learn_grasps(
+            robot,
+            robot.operator,
+            current,
+            object_name=object_name,
+            start_xy_m=start_xy_m,
+            height_m=servo_height_m(current),
+            fallback_heights_m=servo_fallback_heights_m(current),
+            algorithm=algorithm,
+            budget=budget - done,
+            seed=seed,
+            config=pick_config(robot),
+            arms=indices,
+            stop_after_failures=None if last else ESCALATE_AFTER_FAILURES,
+            on_attempt=forward,
+        )
+        current = learned.model
+        made += learned.attempts
+        successes += learned.successes
+        lost += learned.not_localized
+        state = learned.state
+        if state not in ("no_success", "gave_up", "exhausted"):
+            break  # accepted, or the budget ran out
+    return LearnResult(
+        model=current,
+        attempts=made,
+        successes=successes,
+        not_localized=lost,
+        robot_time_s=robot.clock.now_s - robot_t0,
+        human_time_s=robot.operator.clock.now_s - human_t0,
+        state=state,
+        chosen_index=current.grasps.chosen_index,
     )
 
 

@@ -33,17 +33,28 @@ class LearnResult:
     not_localized: int  # tries that found no object to grasp (not grasp attempts)
     robot_time_s: float
     human_time_s: float
-    state: str  # the bandit's: accepted, gave_up, exhausted, or "budget" when it ran out
+    state: str  # the bandit's: accepted, gave_up, exhausted; "budget" when it ran out, "no_success"
+    # when stop_after_failures attempts lifted nothing
     chosen_index: int | None
 
 
-def replay(bandit: Bandit, model: ObjectModel) -> int:
-    """Feed the model's recorded attempts to a fresh bandit; how many it took."""
+def replay(bandit: Bandit, model: ObjectModel, arms: Sequence[int] | None = None) -> int:
+    """Feed the model's recorded attempts to a fresh bandit; how many it took.
+
+    arms: the proposal index of each bandit arm (default: arm i is proposal i); attempts on
+    other proposals are skipped.
+    """
+    arm_of = {index: arm for arm, index in enumerate(arms)} if arms is not None else None
     taken = 0
     for attempt in model.grasps.attempts:
         if bandit.outcome.state != "running":
             break
-        bandit.update(attempt.grasp_index, attempt.outcome == "success")
+        if arm_of is None:
+            bandit.update(attempt.grasp_index, attempt.outcome == "success")
+        elif attempt.grasp_index in arm_of:
+            bandit.update(arm_of[attempt.grasp_index], attempt.outcome == "success")
+        else:
+            continue
         taken += 1
     return taken
 
@@ -75,33 +86,56 @@ def learn_grasps(
     budget: int = 50,
     seed: int = 0,
     config: PickConfig | None = None,
+    arms: Sequence[int] | None = None,
+    stop_after_failures: int | None = None,
     on_attempt: Callable[[int, PickResult], None] | None = None,
 ) -> LearnResult:
     """Run up to budget new grasp attempts on the object the operator has put near start_xy_m.
 
-    height_m (then fallback_heights_m) selects the servo's registration template; on_attempt(number, result) is called
-    after each try, while a picked object is still held (progress, or a benchmark's
-    ground-truth check of the self-label).
+    height_m (then fallback_heights_m) selects the servo's registration template; arms are
+    the proposals to learn over (default: all; e.g. those of the fingers now mounted).
+    stop_after_failures: end (state "no_success") once that many attempts on these arms,
+    earlier ones included, have all failed. on_attempt(number, result) is called after each
+    try, while a picked object is still held (progress, or a benchmark's ground-truth check
+    of the self-label).
     """
     if budget < 0:
         raise ConfigError(f"budget must be >= 0, got {budget}")
+    if stop_after_failures is not None and stop_after_failures < 1:
+        raise ConfigError(f"stop_after_failures must be >= 1, got {stop_after_failures}")
     proposals = model.grasps.proposals
     if not proposals:
         raise ConfigError(f"model {model.metadata.id} has no grasp proposals to learn from")
-    bandit = make_bandit(algorithm, [p.score for p in proposals], prior_strength=1.0, seed=seed)
-    replay(bandit, model)
+    indices = list(range(len(proposals))) if arms is None else [int(i) for i in arms]
+    if not indices or len(set(indices)) != len(indices):
+        raise ConfigError(f"arms must be distinct proposal indices, got {list(indices)}")
+    if not all(0 <= i < len(proposals) for i in indices):
+        raise ConfigError(
+            f"arms must be proposal indices in [0, {len(proposals)}), got {list(indices)}"
+        )
+    bandit = make_bandit(
+        algorithm, [proposals[i].score for i in indices], prior_strength=1.0, seed=seed
+    )
+    replay(bandit, model, indices)
     attempts = list(model.grasps.attempts)
+    members = set(indices)
+    tried = sum(a.grasp_index in members for a in attempts)
+    lifted = sum(a.grasp_index in members and a.outcome == "success" for a in attempts)
+    state: str | None = None
     robot_t0, human_t0 = robot.clock.now_s, operator.clock.now_s
     made = successes = lost = 0
     xy = start_xy_m
     while made + lost < budget and (arm := bandit.choose()) is not None:
+        if stop_after_failures is not None and tried >= stop_after_failures and not lifted:
+            state = "no_success"
+            break
         result, servo = locate_and_pick(
             robot,
             model,
             start_xy_m=xy,
             height_m=height_m,
             fallback_heights_m=fallback_heights_m,
-            grasp_index=arm,
+            grasp_index=indices[arm],
             config=config,
         )
         if on_attempt is not None:
@@ -122,9 +156,11 @@ def learn_grasps(
             lost += 1
             continue
         bandit.update(arm, result.success)
+        tried += 1
+        lifted += int(result.success)
         attempts.append(
             GraspAttempt(
-                grasp_index=arm,
+                grasp_index=indices[arm],
                 outcome="success" if result.success else "failure",
                 robot_time_s=result.robot_time_s,
                 timestamp=datetime.now(UTC),
@@ -133,20 +169,31 @@ def learn_grasps(
         )
         made += 1
         successes += int(result.success)
-    outcome = bandit.outcome
-    state = outcome.state if outcome.state != "running" else "budget"
-    chosen = bandit.accepted
+    if state is None:
+        state = bandit.outcome.state if bandit.outcome.state != "running" else "budget"
+    accepted = bandit.accepted
+    previous = model.grasps.chosen_index
+    if accepted is not None:
+        chosen: int | None = indices[accepted]
+    else:  # a grasp accepted earlier on other arms (other fingers) stays chosen
+        chosen = previous if previous is not None and previous not in members else None
+    arm_of = {index: arm for arm, index in enumerate(indices)}
+    earlier = {e.grasp_index: e for e in model.grasps.estimates}
     estimates = []
     alpha, beta = bandit.posterior()
     for index in sorted({a.grasp_index for a in attempts}):
         wins = sum(a.grasp_index == index and a.outcome == "success" for a in attempts)
         losses = sum(a.grasp_index == index and a.outcome == "failure" for a in attempts)
+        if index in arm_of:
+            mean = float(alpha[arm_of[index]] / (alpha[arm_of[index]] + beta[arm_of[index]]))
+        else:
+            mean = earlier[index].mean if index in earlier else (wins + 1.0) / (wins + losses + 2.0)
         estimates.append(
             GraspEstimate(
                 grasp_index=index,
                 successes=float(wins),
                 failures=float(losses),
-                mean=float(alpha[index] / (alpha[index] + beta[index])),
+                mean=mean,
             )
         )
     grasps = GraspData(

@@ -6,23 +6,33 @@ table_T_model = table_T_registered · (model_T_registered)⁻¹ and the grasp ma
 The fingertips go grasp_depth_m below the object's top at the grasp (from the model's height
 map), the gripper closes, the hand lifts and shakes, and the grasp is judged a success only
 from what the robot itself measures: the finger opening after the lift and the shake (an
-object between the fingers keeps them apart) and the range sensor's reading. Every way it
-can end is a distinct outcome (PICK_OUTCOMES), each with its evidence.
+object between the fingers keeps them apart), then a look with the camera from where the
+servo last saw the object (still there: the fingers hold something else); the range
+sensor's reading is kept as evidence. Every way it can end is a distinct outcome
+(PICK_OUTCOMES), each with its evidence.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
+from numpy.typing import NDArray
 
-from moc.errors import CollisionError, ConfigError, LocalizationError, UnreachableError
+from moc.errors import (
+    CollisionError,
+    ConfigError,
+    LocalizationError,
+    NoGraspError,
+    UnreachableError,
+)
 from moc.geometry import Pose, crane_pose, crane_yaw, wrap_angle
 from moc.model import DepthData, GraspProposal, ObjectModel
-from moc.perception.grasps import object_frame
+from moc.perception.grasps import Fingers, fitting_proposals, object_frame, top_height_m
 from moc.perception.registration import planar_pose, registered_frame
 from moc.robot import Robot
 from moc.tasks.servo import ServoResult, servo_to_object
@@ -49,10 +59,23 @@ class PickConfig:
     # min_grasp_z_m above the table).
     grasp_depth_m: float = 0.025
     min_grasp_z_m: float = 0.002
-    # "The top" is the highest height-map cell between the open fingertips: within this
-    # half span of the grasp centre along the closing axis and half width across it.
-    top_half_span_m: float = 0.022
+    # The gripper's fingers (gap range, size): where "between the fingers" is.
+    fingers: Fingers = field(default_factory=Fingers)
+    # "The top" is the highest height-map cell between the open fingertips: within
+    # top_half_span_m (just inside half the open gap) of the grasp centre along the closing
+    # axis and top_half_width_m across it.
     top_half_width_m: float = 0.006
+    # A grasp whose open finger would come down this far onto the object is not tried; each
+    # finger's footprint is widened by finger_margin_m for localization error, and a grasp
+    # that fits with comfort_margin_m is preferred (fit_fingers).
+    min_finger_clearance_m: float = -0.003
+    finger_margin_m: float = 0.003
+    comfort_margin_m: float = 0.005
+    # Look with the camera from where the servo last saw the object, before the grasp and
+    # after a lift the fingers say holds: if under look_back_min_change of the view changed,
+    # the object still stands there, the fingers hold something else and the pick is "missed".
+    look_back: bool = True
+    look_back_min_change: float = 0.03
     # The hand waits this far above the object's top before it descends.
     approach_clearance_m: float = 0.06
     # The hand lifts the object this far above the grasp height.
@@ -65,7 +88,6 @@ class PickConfig:
     def __post_init__(self) -> None:
         for name in (
             "grasp_depth_m",
-            "top_half_span_m",
             "top_half_width_m",
             "approach_clearance_m",
             "lift_m",
@@ -76,6 +98,15 @@ class PickConfig:
             raise ConfigError(f"PickConfig.min_grasp_z_m must be >= 0, got {self.min_grasp_z_m}")
         if not self.jam_tolerance_m > 0.0 or not self.shake_m >= 0.0:
             raise ConfigError("PickConfig.jam_tolerance_m must be > 0 and shake_m >= 0")
+        if not 0.0 <= self.look_back_min_change < 1.0:
+            raise ConfigError(
+                f"PickConfig.look_back_min_change must be in [0, 1), got {self.look_back_min_change}"
+            )
+
+    @property
+    def top_half_span_m(self) -> float:
+        """Half the span between the open fingers searched for the top: 1.5 mm inside them."""
+        return max(self.fingers.open_gap_m / 2.0 - 0.0015, 0.001)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,30 +130,6 @@ def table_T_model_from_servo(model: ObjectModel, servo: ServoResult) -> Pose:
     """The model frame in the table frame now: the servo's registered frame over the scan's."""
     template = model.registration[servo.registration.template_index]
     return servo.table_T_object @ registered_frame(template).inverse()
-
-
-def top_height_m(
-    depth: DepthData | None, grasp: GraspProposal, *, half_span_m: float, half_width_m: float
-) -> float | None:
-    """The highest height-map value between a grasp's open fingertips; None if unknown.
-
-    The region is the rectangle half_span_m along the closing axis (hand x at θ) and
-    half_width_m across it around the model-frame grasp centre (at least the nearest cell):
-    what the fingers will close on, not what lies beside them.
-    """
-    if depth is None:
-        return None
-    rows, cols = depth.heightmap_m.shape
-    ys = depth.origin_xy_m[1] + depth.cell_m * np.arange(rows)
-    xs = depth.origin_xy_m[0] + depth.cell_m * np.arange(cols)
-    dx, dy = xs[None, :] - grasp.x_m, ys[:, None] - grasp.y_m
-    c, s_ = math.cos(grasp.theta_rad), math.sin(grasp.theta_rad)
-    along, across = dx * c + dy * s_, -dx * s_ + dy * c
-    half = depth.cell_m / 2
-    inside = (np.abs(along) <= max(half_span_m, half)) & (np.abs(across) <= max(half_width_m, half))
-    values = depth.heightmap_m[inside]
-    values = values[np.isfinite(values)]
-    return float(values.max()) if len(values) else None
 
 
 def grasp_hand_pose(
@@ -186,7 +193,7 @@ def execute_grasp(
 ) -> tuple[str, dict[str, float | bool | str | None]]:
     """Open, approach above the object, descend, close, lift and shake; (outcome, evidence).
 
-    The outcome is judged from the gripper and range sensor only (see the module docstring);
+    The outcome is judged from the finger opening only (pick adds a look with the camera);
     the object is left held on success, on the table otherwise (the gripper open).
     """
     cfg = config or PickConfig()
@@ -235,6 +242,59 @@ def execute_grasp(
     return "success", evidence
 
 
+def servo_view(robot: Robot, servo: ServoResult) -> NDArray[np.float32]:
+    """A grey image (H, W) from the servo's last camera pose (the hand goes back if it left)."""
+    here = robot.hand_pose()
+    there = servo.table_T_hand
+    if not (
+        np.allclose(here.position_m, there.position_m, atol=1e-4)
+        and np.allclose(here.rotation, there.rotation, atol=1e-4)
+    ):
+        robot.move_hand(there)
+    rgb = robot.camera().rgb
+    return np.asarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), dtype=np.float32)
+
+
+def view_change(
+    before: NDArray[np.float32],
+    after: NDArray[np.float32],
+    *,
+    window_fraction: float = 0.5,
+    threshold: float = 25.0,
+    blur_sigma_px: float = 3.0,
+    max_shift_px: float = 8.0,
+) -> float:
+    """The fraction of the central window's pixels whose grey level changed by > threshold.
+
+    The window (window_fraction of the shorter side, square) is where the servo centred the
+    object: an object lifted away, or hanging in front of the camera, changes much of it;
+    one still standing there changes almost nothing.
+    """
+    if before.shape != after.shape:
+        raise ConfigError(f"views differ in size: {before.shape} vs {after.shape}")
+    # The arm comes back to the view within a fraction of a millimetre, but on a finely
+    # textured table even a pixel's shift changes many pixels: compare the views blurred
+    # (an object is tens of pixels across) after undoing the shift between them.
+    a = np.asarray(cv2.GaussianBlur(before, (0, 0), blur_sigma_px), dtype=np.float32)
+    b = np.asarray(cv2.GaussianBlur(after, (0, 0), blur_sigma_px), dtype=np.float32)
+    (dx, dy), _ = cv2.phaseCorrelate(a.astype(np.float64), b.astype(np.float64))
+    if math.hypot(dx, dy) <= max_shift_px:
+        shift = np.array([[1.0, 0.0, -dx], [0.0, 1.0, -dy]], dtype=np.float32)
+        b = np.asarray(
+            cv2.warpAffine(b, shift, (b.shape[1], b.shape[0]), borderMode=cv2.BORDER_REPLICATE),
+            dtype=np.float32,
+        )
+    before, after = a, b
+    rows, cols = before.shape
+    half = max(1, int(min(rows, cols) * window_fraction / 2))
+    r0, c0 = rows // 2 - half, cols // 2 - half
+    diff = np.abs(
+        after[r0 : r0 + 2 * half, c0 : c0 + 2 * half]
+        - before[r0 : r0 + 2 * half, c0 : c0 + 2 * half]
+    )
+    return float(np.mean(diff > threshold))
+
+
 def axis_grasp(model: ObjectModel) -> GraspProposal:
     """A grasp at the object's centre closing across its minor axis (height-map frame).
 
@@ -252,6 +312,48 @@ def axis_grasp(model: ObjectModel) -> GraspProposal:
         prior_successes=1.0,
         prior_failures=0.0,
     )
+
+
+def fit_fingers(
+    depth: DepthData, options: Mapping[str, Fingers], *, config: PickConfig | None = None
+) -> list[tuple[str, list[GraspProposal]]]:
+    """The finger settings that fit around the object, best first, each with its grasps
+    whose open fingers reach down beside the object (fitting_proposals).
+
+    A setting whose grasps still fit with comfort_margin_m of room beside each finger comes
+    before one that fits only tightly (localization is good to a few millimetres); among
+    those, the narrowest-closing first, because thin parts (a handle, a rim) need fingers
+    that close far. Within a setting the comfortable grasps come first, each part in score
+    order. Settings with no fitting grasp are left out; NoGraspError naming every option
+    when none fits.
+    """
+    cfg = config or PickConfig()
+    if not options:
+        raise ConfigError("fit_fingers needs at least one finger setting")
+    fitted: list[tuple[bool, float, str, list[GraspProposal]]] = []
+    for name, fingers in options.items():
+
+        def fitting(margin_m: float, fingers: Fingers = fingers) -> list[GraspProposal]:
+            return fitting_proposals(
+                depth,
+                fingers,
+                grasp_depth_m=cfg.grasp_depth_m,
+                min_grasp_z_m=cfg.min_grasp_z_m,
+                min_clearance_m=cfg.min_finger_clearance_m,
+                margin_m=margin_m,
+            )
+
+        proposals = fitting(cfg.finger_margin_m)
+        if not proposals:
+            continue
+        roomy = fitting(cfg.comfort_margin_m)
+        room = {(g.x_m, g.y_m, g.theta_rad) for g in roomy}
+        tight = [g for g in proposals if (g.x_m, g.y_m, g.theta_rad) not in room]
+        fitted.append((not roomy, fingers.closed_gap_m, name, roomy + tight))
+    if not fitted:
+        widths = ", ".join(f"{n} (opens {f.open_gap_m * 100:.1f} cm)" for n, f in options.items())
+        raise NoGraspError(f"no finger setting fits around the object: tried {widths}")
+    return [(name, grasps) for _, _, name, grasps in sorted(fitted, key=lambda f: f[:2])]
 
 
 def pick(
@@ -281,7 +383,14 @@ def pick(
     table_T_model = table_T_model_from_servo(model, servo)
     top_z = _grasp_top_m(model, grasp, cfg)
     target = _hand_pose_below(grasp, table_T_model, top_z, cfg)
+    before = servo_view(robot, servo) if cfg.look_back else None
     outcome, evidence = execute_grasp(robot, target, object_top_z_m=top_z, config=cfg)
+    if outcome == "success" and before is not None:
+        change = view_change(before, servo_view(robot, servo))
+        evidence["camera_view_change"] = round(change, 4)
+        if change < cfg.look_back_min_change:
+            robot.open_gripper()
+            outcome = "missed"
     return PickResult(
         outcome=outcome,
         grasp_index=grasp_index,
@@ -292,15 +401,42 @@ def pick(
     )
 
 
+# How far from where detection saw it the servo's first fix may be (servo_to_object's gate).
+START_OFFSET_M = 0.08
+
+
+def start_gate_m(object_top_z_m: float | None, camera_height_m: float) -> float:
+    """How far from the detected point the servo may find a first fix of an object whose top
+    stands object_top_z_m high, seen from camera_height_m: START_OFFSET_M widened by the
+    top's parallax h / (h - t), at most twice; START_OFFSET_M when the top is unknown."""
+    if object_top_z_m is None or not 0.0 < object_top_z_m < camera_height_m:
+        return START_OFFSET_M
+    parallax = camera_height_m / (camera_height_m - object_top_z_m)
+    return START_OFFSET_M * min(parallax, 2.0)
+
+
 def _servo_at_heights(
     robot: Robot, model: ObjectModel, start_xy_m: tuple[float, float], heights_m: Sequence[float]
 ) -> ServoResult:
-    """servo_to_object at the first of heights_m where it finds the object; the last error."""
+    """servo_to_object at the first of heights_m where it finds the object; the last error.
+
+    The servo refuses a first fix farther than START_OFFSET_M from the start point; for a
+    tall object that gate is widened by the parallax of its top: seen off-centre from a
+    camera h above the table, a top t high lands h / (h - t) times as far out on the table
+    plane as a point on the table would.
+    """
+    top = model.metadata.attributes.get("object_top_z_m")
     error: LocalizationError | None = None
     for height in heights_m:
+        gate_m = start_gate_m(float(top) if isinstance(top, int | float) else None, height)
         try:
             return servo_to_object(
-                robot, model.registration, start_xy_m=start_xy_m, yaw_rad=0.0, height_m=height
+                robot,
+                model.registration,
+                start_xy_m=start_xy_m,
+                yaw_rad=0.0,
+                height_m=height,
+                max_start_offset_m=gate_m,
             )
         except LocalizationError as missed:
             error = missed

@@ -1,0 +1,135 @@
+"""Which grasps fit around an object for a given finger gap, from a raster-scanned height map."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from moc.errors import ConfigError, NoGraspError
+from moc.model import DepthData
+from moc.perception.grasps import (
+    Fingers,
+    finger_clearance_m,
+    finger_offset_cells,
+    fitting_proposals,
+)
+from moc.perception.heightmap import accumulate_heightmap
+from moc.tasks.pick import PickConfig, fit_fingers
+
+CENTRE_XY_M = (0.4, -0.1)
+NARROW = Fingers()  # Baxter's innermost slot: 5-49 mm
+WIDE = Fingers(closed_gap_m=0.043, open_gap_m=0.087)  # two slots further out
+HeightFn = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+
+
+def raster_depth(height_fn: HeightFn, *, noise_m: float = 0.0, seed: int = 0) -> DepthData:
+    """A DepthData as the basic scan makes it: IR lines 1 cm apart along x, a reading per mm."""
+    cx, cy = CENTRE_XY_M
+    along = np.arange(-0.105, 0.105, 0.001)
+    lines = np.arange(-0.10, 0.1001, 0.01)
+    xx, yy = np.meshgrid(cx + along, cy + lines)
+    zz = height_fn(xx - cx, yy - cy)
+    zz = zz + np.random.default_rng(seed).normal(0.0, noise_m, zz.shape)
+    points = np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
+    hmap = accumulate_heightmap(points, centre_xy_m=CENTRE_XY_M)
+    return hmap.to_depth_data(points.astype(np.float32))
+
+
+def disc(radius_m: float, height_m: float) -> HeightFn:
+    """An upright cylinder (a can) centred on the map."""
+    return lambda x, y: np.where(np.hypot(x, y) <= radius_m, height_m, 0.0)
+
+
+def box(width_x_m: float, length_y_m: float, height_m: float) -> HeightFn:
+    """An axis-aligned box centred on the map."""
+    return lambda x, y: np.where(
+        (np.abs(x) <= width_x_m / 2) & (np.abs(y) <= length_y_m / 2), height_m, 0.0
+    )
+
+
+def ring(outer_m: float, wall_m: float, height_m: float) -> HeightFn:
+    """A cup: a thin wall around a floor 5 mm high."""
+
+    def height(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        r = np.hypot(x, y)
+        return np.where(r <= outer_m - wall_m, 0.005, np.where(r <= outer_m, height_m, 0.0))
+
+    return height
+
+
+def test_filter_offset_follows_the_open_gap() -> None:
+    assert finger_offset_cells(0.049, 0.01) == 1  # the reference's 3x3 filters
+    assert finger_offset_cells(0.068, 0.01) == 2
+    assert finger_offset_cells(0.087, 0.01) == 3
+    with pytest.raises(ConfigError):
+        finger_offset_cells(0.0, 0.01)
+    with pytest.raises(ConfigError, match="closed_gap_m < open_gap_m"):
+        Fingers(closed_gap_m=0.05, open_gap_m=0.04)
+
+
+def test_a_narrow_box_fits_the_narrow_fingers_across_its_short_side() -> None:
+    depth = raster_depth(box(0.03, 0.06, 0.05), noise_m=0.005)
+    grasps = fitting_proposals(depth, NARROW, grasp_depth_m=0.025)
+    assert grasps, "a 3 cm wide box must fit a 4.9 cm opening"
+    for grasp in grasps:
+        assert grasp.finger_gap_m == NARROW.gap_m
+        # Across the 3 cm side (closing along x), near the box's middle: never the long side.
+        assert min(grasp.theta_rad % math.pi, math.pi - grasp.theta_rad % math.pi) < 0.8
+        assert abs(grasp.x_m - CENTRE_XY_M[0]) <= 0.011
+    across = [g for g in grasps if g.theta_rad == 0.0]
+    assert across, "straight across the short side fits"
+    clearance = finger_clearance_m(depth, across[0], NARROW, grasp_depth_m=0.025)
+    assert clearance is not None and clearance > 0.0
+
+
+def test_a_can_wider_than_the_opening_only_fits_wider_fingers() -> None:
+    depth = raster_depth(disc(0.033, 0.10), noise_m=0.005)
+    assert fitting_proposals(depth, NARROW, grasp_depth_m=0.025) == []
+    wide = fitting_proposals(depth, WIDE, grasp_depth_m=0.025)
+    assert wide, "a 6.6 cm can must fit an 8.7 cm opening"
+    centre = np.array(CENTRE_XY_M)
+    assert any(np.hypot(*(np.array([g.x_m, g.y_m]) - centre)) <= 0.011 for g in wide)
+    assert all(g.finger_gap_m == WIDE.gap_m for g in wide)
+
+
+def test_the_edge_of_a_tall_object_between_raster_lines_blocks_a_finger() -> None:
+    """The cells average a partly covered cell down; the points a line away still show it."""
+    depth = raster_depth(disc(0.033, 0.10))
+    grasps = fitting_proposals(depth, NARROW, grasp_depth_m=0.025, min_top_fraction=0.0)
+    assert grasps == []
+
+
+def test_a_cup_is_taken_by_its_wall_with_narrow_fingers() -> None:
+    depth = raster_depth(ring(0.04, 0.004, 0.09), noise_m=0.005)
+    grasps = fitting_proposals(depth, NARROW, grasp_depth_m=0.025)
+    assert grasps
+    r = math.hypot(grasps[0].x_m - CENTRE_XY_M[0], grasps[0].y_m - CENTRE_XY_M[1])
+    assert 0.025 <= r <= 0.05  # on the wall, one finger inside the cup, one outside
+
+
+def test_range_noise_on_an_empty_table_is_not_something_to_grasp() -> None:
+    depth = raster_depth(lambda x, y: 0.0 * x + 0.002 * (np.hypot(x, y) < 0.006), noise_m=0.005)
+    assert fitting_proposals(depth, NARROW, grasp_depth_m=0.025) == []
+
+
+def test_fit_fingers_orders_settings_narrowest_first_and_names_them_when_none_fits() -> None:
+    box_depth = raster_depth(box(0.03, 0.06, 0.05), noise_m=0.005)
+    fitted = fit_fingers(box_depth, {"wide": WIDE, "narrow": NARROW})
+    assert next(name for name, _ in fitted) == "narrow"
+    can_depth = raster_depth(disc(0.033, 0.10), noise_m=0.005)
+    assert [name for name, _ in fit_fingers(can_depth, {"wide": WIDE, "narrow": NARROW})] == [
+        "wide"
+    ]
+    # Within a setting, the grasps with room beside the fingers come first.
+    ((_, grasps),) = fit_fingers(can_depth, {"wide": WIDE})
+    roomy = fitting_proposals(
+        can_depth, WIDE, grasp_depth_m=0.025, margin_m=PickConfig().comfort_margin_m
+    )
+    assert roomy and grasps[: len(roomy)] == roomy and len(grasps) > len(roomy)
+    slab = raster_depth(box(0.3, 0.3, 0.05), noise_m=0.005)  # wider than the scanned map
+    with pytest.raises(NoGraspError, match=r"narrow \(opens 4\.9 cm\).*wide \(opens 8\.7 cm\)"):
+        fit_fingers(slab, {"narrow": NARROW, "wide": WIDE})
