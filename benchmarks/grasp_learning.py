@@ -2,19 +2,23 @@
 
 For each object (YCB found in MOC_YCB_DIR, else the packaged ones, then procedural ones) a
 fresh simulated robot scans it (basic scan), the operator puts it at a seeded pose, and the
-robot finds it with the model's detector. Then, on the same placement for every algorithm:
-- before: 10 picks with the top-scored proposal;
-- learning: moc.tasks.learn.learn_grasps with each algorithm (budget --budget, 50 by
-  default), from the same model with no attempts;
+robot finds it with the model's detector. The scan's proposals are narrowed to the grasps
+whose open fingers come down beside the object, for each of Baxter's finger slots that fits
+(moc.sim.workflows.fit_grasps). Then, on the same placement for every algorithm:
+- before: 10 picks with the top proposal (proposal 0: the best-fitting slot's best);
+- learning: moc.sim.workflows.learn_with_model with each algorithm (budget --budget, 50 by
+  default), from the same model with no attempts, one finger slot at a time (the operator
+  moves the fingers, human time, after 8 tries that lift nothing);
 - after: 10 picks with the grasp that learning settled on (best_grasp_index).
-A pick's success is the simulator's truth (the object is in the gripper, lifted); the robot's
-own verdict (finger opening after a lift and a shake) is scored against it as the
-self-labelling accuracy. Successful picks are put back down by the robot, failures are reset
-by the operator (human time). An object counts as liftable when any try on it, by any
-algorithm or before learning, truly lifted it.
+A pick's success is the simulator's truth (Workcell.in_hand: the object hangs in the closed
+gripper, off the table); the robot's own verdict (finger opening after a lift and a shake,
+then a look with the camera) is scored against it as the self-labelling accuracy.
+Successful picks are put back down by the robot, failures are reset by the operator (human
+time). An object counts as liftable when any try on it, by any algorithm or before
+learning, truly lifted it.
 
     MOC_YCB_DIR=../shared/assets/ycb MUJOCO_GL=egl PYTHONPATH=src \
-        .venv/bin/python benchmarks/grasp_learning.py [--objects 30] [--quick]
+        .venv/bin/python benchmarks/grasp_learning.py [--objects 32] [--only NAME ...] [--quick]
 
 Writes benchmarks/results/grasp_learning.json.
 """
@@ -58,9 +62,7 @@ def _try(
 
     instance = robot.operator.instance(name)
     result, servo = pick_with_model(robot, model, start, index)
-    held = robot.workcell.held_object() == instance and (
-        robot.workcell.object_pose(instance).position_m[2] > 0.03
-    )
+    held = robot.workcell.in_hand(instance)
     if result.success and servo is not None:
         put_back(robot, result, servo, model)
     robot.open_gripper()
@@ -75,7 +77,13 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
     from moc.scan.basic import scan_object
     from moc.sim.robot import SimRobot
     from moc.sim.workcell import SimConfig
-    from moc.sim.workflows import _place_and_detect, learn_with_model
+    from moc.sim.workflows import (
+        _place_and_detect,
+        finger_groups,
+        fit_grasps,
+        learn_with_model,
+        slot_for_gap,
+    )
     from moc.tasks.learn import best_grasp_index
 
     index, name, seed, budget, quick = task
@@ -92,6 +100,8 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
             )
             rng = np.random.default_rng([seed, index])
             start = _place_and_detect(robot, model, name, rng)
+            model = fit_grasps(robot, model)
+            out["finger_slots"] = [slot_for_gap(robot, gap) for gap, _ in finger_groups(model)]
             tries = 3 if quick else TRIES
             before = [_try(robot, model, name, start, 0) for _ in range(tries)]
             out["before"] = before
@@ -104,7 +114,7 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
                 def check(
                     number: int, result: Any, checks: list[Any] = checks, instance: str = instance
                 ) -> None:
-                    held = robot.workcell.held_object() == instance
+                    held = robot.workcell.in_hand(instance)
                     checks.append({"said": result.success, "truth": bool(held)})
 
                 learned = learn_with_model(
@@ -145,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print a table, write benchmarks/results/grasp_learning.json."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", type=int, default=30)
+    parser.add_argument(
+        "--only", nargs="+", metavar="NAME", help="these objects instead (e.g. ycb:014_lemon)"
+    )
     parser.add_argument("--budget", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
@@ -154,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     count, budget = (4, 10) if args.quick else (args.objects, args.budget)
     if count < 1 or budget < 1:
         parser.error("--objects and --budget must be >= 1")
-    names = object_names(count)
+    names = list(args.only) if args.only else object_names(count)
     tasks = [(i, n, args.seed, budget, args.quick) for i, n in enumerate(names)]
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -181,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
                 "object": r["object"],
                 "before_success": _rate(r["before"]),
                 "liftable": any(t["truth"] for t in every_try),
+                "finger_slots": r.get("finger_slots"),
                 **{
                     name: {
                         "after_success": _rate(a["after"]),
@@ -247,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
             "budget": budget,
             "tries_before_and_after": 3 if args.quick else TRIES,
             "algorithms": list(ALGORITHMS),
-            "success": "simulator truth: the object is between the fingers and lifted above 3 cm",
+            "success": "simulator truth (Workcell.in_hand): the gripper is closed and the object "
+            "hangs off the table, lifted over 3 cm, within 12 cm of the hand across",
             "selflabel": "the robot's verdict (finger opening after lift and shake) vs that truth, "
             "over every try (before, learning, after)",
             "quick": args.quick,
