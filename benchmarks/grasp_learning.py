@@ -147,6 +147,11 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
     return out
 
 
+def _agreement(tries: list[dict[str, Any]]) -> float | None:
+    """The fraction of tries whose robot verdict matches the simulator's truth."""
+    return round(sum(t["said"] == t["truth"] for t in tries) / len(tries), 4) if tries else None
+
+
 def _rate(tries: list[dict[str, Any]]) -> float | None:
     return round(sum(t["truth"] for t in tries) / len(tries), 3) if tries else None
 
@@ -195,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
                 "before_success": _rate(r["before"]),
                 "liftable": any(t["truth"] for t in every_try),
                 "finger_slots": r.get("finger_slots"),
+                "selflabel_accuracy": _agreement(every_try),
+                "selflabel_tries": len(every_try),
                 **{
                     name: {
                         "after_success": _rate(a["after"]),
@@ -234,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             ],
         }
     ours = by_algorithm[OURS]
+    same = [o for o in per_object if o[OURS]["after_success"] == o["thompson"]["after_success"]]
     summary = {
         "objects": len(per_object),
         "before_success": round(float(np.mean([o["before_success"] for o in per_object])), 3)
@@ -244,13 +252,29 @@ def main(argv: list[str] | None = None) -> int:
         "learning_attempts_mean": ours["learning_attempts_mean"],
         "thompson_learning_attempts_mean": by_algorithm["thompson"]["learning_attempts_mean"],
         "thompson_after_success": by_algorithm["thompson"]["after_success"],
-        "selflabel_accuracy": round(sum(t["said"] == t["truth"] for t in labels) / len(labels), 4)
-        if labels
-        else None,
+        "selflabel_accuracy": _agreement(labels),
         "selflabel_tries": len(labels),
         "algorithm": OURS,
         "zero_after_but_liftable": ours["zero_after_but_liftable"],
         "failed_objects": [r["object"] for r in rows if "error" in r],
+        # Attempts where ours and Thompson sampling end on the same success, object by object.
+        "same_success_objects": len(same),
+        "same_success_attempts_mean": {
+            name: round(float(np.mean([o[name]["attempts"] for o in same])), 2) if same else None
+            for name in (OURS, "thompson")
+        },
+        "after_success_standard_error": round(
+            float(
+                np.sqrt(
+                    ours["after_success"]
+                    * (1 - ours["after_success"])
+                    / ((3 if args.quick else TRIES) * len(per_object))
+                )
+            ),
+            3,
+        )
+        if per_object and ours["after_success"] is not None
+        else None,
     }
     result = {
         "summary": summary,
@@ -263,8 +287,8 @@ def main(argv: list[str] | None = None) -> int:
             "algorithms": list(ALGORITHMS),
             "success": "simulator truth (Workcell.in_hand): the gripper is closed and the object "
             "hangs off the table, lifted over 3 cm, within 12 cm of the hand across",
-            "selflabel": "the robot's verdict (finger opening after lift and shake) vs that truth, "
-            "over every try (before, learning, after)",
+            "selflabel": "the robot's verdict (finger opening after lift and shake, then the "
+            "camera's look) vs that truth, over every try (before, learning, after)",
             "quick": args.quick,
             "seed": args.seed,
         },
