@@ -674,7 +674,7 @@ def test_rotational_symmetry_round_trips(tmp_path: Path, full_model: ObjectModel
     folder = write_model(model, tmp_path / "sym")
     entries = _load(folder / "registration" / "registration.yaml")["registration"]
     assert [e["rotational_symmetry"] for e in entries] == [4, "continuous", 1, 2]
-    assert _load(folder / "model.yaml")["format_version"] == FORMAT_VERSION == "1.1"
+    assert _load(folder / "model.yaml")["format_version"] == FORMAT_VERSION == "1.2"
     back = read_model(folder)
     assert [c.rotational_symmetry for c in back.registration] == list(orders)
     assert back == model

@@ -18,7 +18,7 @@ from moc.errors import ModelFormatError
 from moc.geometry import Pose
 from moc.types import CameraIntrinsics
 
-FORMAT_VERSION = "1.1"
+FORMAT_VERSION = "1.2"
 SUPPORTED_MAJOR = 1
 SCAN_KINDS = ("basic", "minimal", "other")
 GRASP_OUTCOMES = ("success", "failure")
@@ -396,7 +396,7 @@ class GraspProposal:
     prior_successes: float = 0.0
     prior_failures: float = 0.0
     # (closed, open) gap between the fingers this grasp is for, metres; None: not recorded
-    # (the default fingers).
+    # (the default fingers, and what models written before format 1.2 mean).
     finger_gap_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
