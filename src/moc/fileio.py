@@ -23,6 +23,15 @@ def moc_cache_dir() -> Path:
     return (base / "moc").resolve()
 
 
+def fsync_dir(path: Path) -> None:
+    """Flush a folder's entries to disk, so a rename into it survives a crash."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def atomic_write_bytes(path: Path | str, data: bytes) -> Path:
     """Write data to path via a temporary file in the same folder, fsync, then rename.
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from moc.errors import ModelFormatError
+from moc.fileio import fsync_dir
 from moc.model import files as mf
 from moc.model.fields import (
     Fields,
@@ -235,14 +236,6 @@ def _write_file(root: Path, rel: str, data: bytes) -> None:
         os.fsync(handle.fileno())
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 _RENAME_NOREPLACE = 1
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -320,10 +313,10 @@ def write_model(model: ObjectModel, folder: Path | str, *, overwrite: bool = Fal
         # model.yaml last: a folder without it is never mistaken for a model.
         _write_file(staged, MODEL_YAML, contents[MODEL_YAML])
         for dirpath, _, _ in os.walk(staged):
-            _fsync_dir(Path(dirpath))
+            fsync_dir(Path(dirpath))
         old = _install(staged, target, overwrite=overwrite)
         installed = True
-        _fsync_dir(parent)
+        fsync_dir(parent)
     finally:
         if not installed:
             shutil.rmtree(staged, ignore_errors=True)
