@@ -1,4 +1,7 @@
-"""The object database server: content-addressed blob storage (more to come: API, website)."""
+"""The object database server: blob storage (moc.server.blobs) and the web app (moc.server.app).
+
+The app needs the `server` extra (FastAPI); importing this package alone does not.
+"""
 
 from moc.server.blobs import (
     BlobStore,
