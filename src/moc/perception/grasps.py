@@ -103,6 +103,11 @@ class Fingers:
         """(closed, open) gap between the fingers' inner faces."""
         return (self.closed_gap_m, self.open_gap_m)
 
+    @property
+    def inner_half_span_m(self) -> float:
+        """Half the span the open fingers close on: 1.5 mm inside their faces (at least 1 mm)."""
+        return max(self.open_gap_m / 2.0 - 0.0015, 0.001)
+
 
 def finger_offset_cells(open_gap_m: float, cell_m: float) -> int:
     """Cells from a grasp's centre to its filter's finger cells for fingers opening to open_gap_m.
@@ -393,12 +398,9 @@ def top_height_m(
 
 
 def _top_between(depth: DepthData, grasp: GraspProposal, fingers: Fingers) -> float | None:
-    """top_height_m between these fingers, 1.5 mm inside their open faces."""
+    """top_height_m between these fingers (Fingers.inner_half_span_m)."""
     return top_height_m(
-        depth,
-        grasp,
-        half_span_m=fingers.open_gap_m / 2.0 - 0.0015,
-        half_width_m=fingers.width_m / 2,
+        depth, grasp, half_span_m=fingers.inner_half_span_m, half_width_m=fingers.width_m / 2
     )
 
 
@@ -479,10 +481,11 @@ def fitting_proposals(
     if not patches.any():
         return []
     low_top_m = max(min_top_m, min_top_fraction * float(np.nanmax(depth.heightmap_m[patches])))
-    half_span_m = fingers.open_gap_m / 2.0 - 0.0015
     kept: list[GraspProposal] = []
     for grasp in propose_grasps(depth, config=cfg):
-        between = _cells_in(depth, _between_rect(grasp, half_span_m, fingers.width_m / 2.0))
+        between = _cells_in(
+            depth, _between_rect(grasp, fingers.inner_half_span_m, fingers.width_m / 2.0)
+        )
         if not np.any(patches & between):  # nothing but table (or a noise cell) there
             continue
         top = _top_between(depth, grasp, fingers)

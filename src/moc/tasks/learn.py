@@ -44,17 +44,16 @@ def replay(bandit: Bandit, model: ObjectModel, arms: Sequence[int] | None = None
     arms: the proposal index of each bandit arm (default: arm i is proposal i); attempts on
     other proposals are skipped.
     """
-    arm_of = {index: arm for arm, index in enumerate(arms)} if arms is not None else None
+    indices = range(len(model.grasps.proposals)) if arms is None else arms
+    arm_of = {index: arm for arm, index in enumerate(indices)}
     taken = 0
     for attempt in model.grasps.attempts:
         if bandit.outcome.state != "running":
             break
-        if arm_of is None:
-            bandit.update(attempt.grasp_index, attempt.outcome == "success")
-        elif attempt.grasp_index in arm_of:
-            bandit.update(arm_of[attempt.grasp_index], attempt.outcome == "success")
-        else:
+        arm = arm_of.get(attempt.grasp_index)
+        if arm is None:
             continue
+        bandit.update(arm, attempt.outcome == "success")
         taken += 1
     return taken
 

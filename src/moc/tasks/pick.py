@@ -32,7 +32,13 @@ from moc.errors import (
 )
 from moc.geometry import Pose, crane_pose, crane_yaw, wrap_angle
 from moc.model import DepthData, GraspProposal, ObjectModel
-from moc.perception.grasps import Fingers, fitting_proposals, object_frame, top_height_m
+from moc.perception.grasps import (
+    Fingers,
+    finger_clearance_m,
+    fitting_proposals,
+    object_frame,
+    top_height_m,
+)
 from moc.perception.registration import planar_pose, registered_frame
 from moc.robot import Robot
 from moc.tasks.servo import ServoResult, servo_to_object
@@ -105,8 +111,8 @@ class PickConfig:
 
     @property
     def top_half_span_m(self) -> float:
-        """Half the span between the open fingers searched for the top: 1.5 mm inside them."""
-        return max(self.fingers.open_gap_m / 2.0 - 0.0015, 0.001)
+        """Half the span between the open fingers searched for the top."""
+        return self.fingers.inner_half_span_m
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -332,23 +338,31 @@ def fit_fingers(
         raise ConfigError("fit_fingers needs at least one finger setting")
     fitted: list[tuple[bool, float, str, list[GraspProposal]]] = []
     for name, fingers in options.items():
-
-        def fitting(margin_m: float, fingers: Fingers = fingers) -> list[GraspProposal]:
-            return fitting_proposals(
+        proposals = fitting_proposals(
+            depth,
+            fingers,
+            grasp_depth_m=cfg.grasp_depth_m,
+            min_grasp_z_m=cfg.min_grasp_z_m,
+            min_clearance_m=cfg.min_finger_clearance_m,
+            margin_m=cfg.finger_margin_m,
+        )
+        if not proposals:
+            continue
+        # A wider margin only grows the fingers' footprints: the roomy grasps are those of
+        # the fitting ones that still clear the object with it.
+        roomy: list[GraspProposal] = []
+        tight: list[GraspProposal] = []
+        for grasp in proposals:
+            clearance = finger_clearance_m(
                 depth,
+                grasp,
                 fingers,
                 grasp_depth_m=cfg.grasp_depth_m,
                 min_grasp_z_m=cfg.min_grasp_z_m,
-                min_clearance_m=cfg.min_finger_clearance_m,
-                margin_m=margin_m,
+                margin_m=cfg.comfort_margin_m,
             )
-
-        proposals = fitting(cfg.finger_margin_m)
-        if not proposals:
-            continue
-        roomy = fitting(cfg.comfort_margin_m)
-        room = {(g.x_m, g.y_m, g.theta_rad) for g in roomy}
-        tight = [g for g in proposals if (g.x_m, g.y_m, g.theta_rad) not in room]
+            fits = clearance is not None and clearance >= cfg.min_finger_clearance_m
+            (roomy if fits else tight).append(grasp)
         fitted.append((not roomy, fingers.closed_gap_m, name, roomy + tight))
     if not fitted:
         widths = ", ".join(f"{n} (opens {f.open_gap_m * 100:.1f} cm)" for n, f in options.items())
