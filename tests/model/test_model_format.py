@@ -498,7 +498,19 @@ def test_png_that_is_not_an_image(written: Path) -> None:
 def test_png_with_garbage_after_the_signature(written: Path) -> None:
     (written / "crops" / "001.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(200))
     _reindex(written)
-    assert _rejected(written) == "crops/001.png: PNG could not be decoded as an image"
+    assert _rejected(written) == "crops/001.png: PNG has no IHDR header"
+
+
+def test_png_declaring_gigapixels_is_refused_before_decoding(written: Path) -> None:
+    ok, buf = cv2.imencode(".png", np.zeros((16, 16, 3), dtype=np.uint8))
+    assert ok
+    data = bytearray(buf.tobytes())
+    data[16:24] = (100_000).to_bytes(4, "big") * 2  # IHDR width and height
+    (written / "crops" / "001.png").write_bytes(bytes(data))
+    _reindex(written)
+    assert _rejected(written) == (
+        "crops/001.png: PNG is 100000x100000 px, over the 8192 px side limit"
+    )
 
 
 def test_png_of_the_wrong_size(written: Path) -> None:

@@ -7,6 +7,7 @@ import io
 import os
 import re
 import stat
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from numpy.typing import NDArray
 from moc.errors import ModelFormatError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_IMAGE_SIDE_PX = 8192  # a model image larger than this on a side is refused
 _DRIVE_RE = re.compile(r"^[A-Za-z]:")
 ESCAPES = "path escapes the model folder"
 
@@ -98,6 +100,14 @@ def decode_png(data: bytes, file: str, *, channels: int) -> NDArray[np.uint8]:
     """Decode PNG bytes to uint8 RGB (H, W, 3) when channels == 3, grey (H, W) when 1."""
     if not data.startswith(PNG_SIGNATURE):
         raise ModelFormatError(f"{file}: not a PNG image (bad signature)")
+    if len(data) < 24 or data[12:16] != b"IHDR":
+        raise ModelFormatError(f"{file}: PNG has no IHDR header")
+    width, height = struct.unpack(">II", data[16:24])
+    if max(width, height) > MAX_IMAGE_SIDE_PX:
+        # Checked before decoding: a small file can declare gigapixels (a decompression bomb).
+        raise ModelFormatError(
+            f"{file}: PNG is {width}x{height} px, over the {MAX_IMAGE_SIDE_PX} px side limit"
+        )
     image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ModelFormatError(f"{file}: PNG could not be decoded as an image")
