@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from moc.errors import ConfigError, MocError
+
+if TYPE_CHECKING:
+    from moc.client import Client
+    from moc.server.app import ServerSettings
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -226,6 +232,221 @@ def _learn_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _server_args(parser: argparse.ArgumentParser) -> None:
+    """--data and --database: where a server keeps its models and metadata."""
+    parser.add_argument("--data", type=Path, default=Path("moc-data"), help="data folder")
+    parser.add_argument(
+        "--database",
+        help="metadata database URL (default: SQLite in the data folder), e.g. "
+        "postgresql://user@host:5432/moc",
+    )
+
+
+def _server_settings(args: argparse.Namespace) -> ServerSettings:
+    from moc.server.app import ServerSettings
+
+    return ServerSettings(
+        data_dir=args.data,
+        database_url=args.database,
+        public_reads=not getattr(args, "private", False),
+    )
+
+
+def _serve_args(parser: argparse.ArgumentParser) -> None:
+    _server_args(parser)
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    parser.add_argument("--port", type=int, default=8080, help="port to listen on")
+    parser.add_argument("--private", action="store_true", help="reads need a token too")
+
+
+def _serve_run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from moc.server.app import create_app
+
+    if not 0 <= args.port <= 65535:
+        raise ConfigError(f"--port must be 0..65535, got {args.port}")
+    settings = _server_settings(args)
+    app = create_app(settings)
+    print(
+        f"moc serve: {settings.resolved_database_url.split(':', 1)[0]} metadata, "
+        f"data in {Path(settings.data_dir).resolve()}, http://{args.host}:{args.port}/",
+        file=sys.stderr,
+        flush=True,
+    )
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", timeout_keep_alive=30)
+    return 0
+
+
+def _token_args(parser: argparse.ArgumentParser) -> None:
+    _server_args(parser)
+    parser.add_argument("--lab", required=True, help="lab the token writes for (created if new)")
+    parser.add_argument("--label", default="", help="a note saying who or what uses the token")
+
+
+def _token_run(args: argparse.Namespace) -> int:
+    from moc.server.catalog import Catalog
+    from moc.server.db import make_engine
+
+    settings = _server_settings(args)
+    Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
+    catalog = Catalog(make_engine(settings.resolved_database_url))
+    catalog.migrate()
+    token = catalog.create_token(args.lab, label=args.label)
+    print(token)
+    print(
+        f"moc token create: a write token for lab {args.lab}; it is shown only now", file=sys.stderr
+    )
+    return 0
+
+
+def _remote_args(parser: argparse.ArgumentParser, *, token: bool) -> None:
+    """--server (and --token): which object database, as whom (env MOC_SERVER, MOC_TOKEN)."""
+    parser.add_argument(
+        "--server", default=os.environ.get("MOC_SERVER"), help="server URL (env MOC_SERVER)"
+    )
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("MOC_TOKEN"),
+        help="lab API token (env MOC_TOKEN)" + ("" if token else "; only for private servers"),
+    )
+    parser.add_argument(
+        "--retries", type=int, default=6, help="tries per request before giving up (default 6)"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _client(args: argparse.Namespace, *, need_token: bool) -> Client:
+    from moc.client import Client, RetryPolicy
+
+    if not args.server:
+        raise ConfigError("no server: pass --server URL or set MOC_SERVER")
+    if need_token and not args.token:
+        raise ConfigError("no token: pass --token T or set MOC_TOKEN (moc token create --lab NAME)")
+    if args.retries < 1:
+        raise ConfigError(f"--retries must be >= 1, got {args.retries}")
+    return Client(
+        args.server,
+        token=args.token,
+        retry=RetryPolicy(attempts=args.retries),
+        progress=_byte_progress(not args.quiet and not args.json),
+    )
+
+
+def _byte_progress(enabled: bool) -> Callable[[str, int, int], None] | None:
+    """A progress callback for transfers (bytes shown in MiB)."""
+    bar = _progress_printer(enabled)
+    if bar is None:
+        return None
+
+    def report(phase: str, done: int, total: int) -> None:
+        scale = 1 << 20
+        bar(f"{phase} MiB", -(-done // scale), -(-total // scale))
+
+    return report
+
+
+def _push_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", type=Path, nargs="?", help="model folder to upload")
+    _remote_args(parser, token=True)
+    parser.add_argument(
+        "--drain", action="store_true", help="also (or only) send the offline queue's models"
+    )
+    parser.add_argument(
+        "--no-queue", action="store_true", help="fail instead of queueing when unreachable"
+    )
+
+
+def push_model(args: argparse.Namespace, folder: Path | None) -> dict[str, object]:
+    """Push folder (queueing it when the server is unreachable), then drain the queue."""
+    from moc.client import OfflineQueue, ServerUnavailableError
+
+    client = _client(args, need_token=True)
+    queue = OfflineQueue()
+    out: dict[str, object] = {"server": client.server_url}
+    with client:
+        if folder is not None:
+            try:
+                record = client.push(folder)
+            except ServerUnavailableError as exc:
+                if args.no_queue:
+                    raise
+                entry = queue.add(folder, client.server_url, error=str(exc))
+                out.update(queued=True, queue_file=str(entry.path), error=str(exc))
+                return out
+            out.update(
+                queued=False,
+                model_id=record["model_id"],
+                object_id=record["object_id"],
+                version=record["version"],
+                url=f"{client.server_url}/models/{record['model_id']}",
+            )
+        result = queue.drain(client)
+    out.update(drained=result.pushed, drain_failed=result.failed, still_queued=result.remaining)
+    return out
+
+
+def _push_run(args: argparse.Namespace) -> int:
+    if args.path is None and not args.drain:
+        raise ConfigError("give a model folder to push, or --drain to send the offline queue")
+    summary = push_model(args, args.path)
+    _print_summary(summary, as_json=args.json)
+    return 3 if summary.get("queued") else 0
+
+
+def _pull_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("id", help="model id (a version) or object id (its latest version)")
+    parser.add_argument("--out", required=True, type=Path, help="model folder to write")
+    parser.add_argument("--force", action="store_true", help="replace an existing folder")
+    _remote_args(parser, token=False)
+
+
+def _pull_run(args: argparse.Namespace) -> int:
+
+    client = _client(args, need_token=False)
+    with client:
+        path = client.pull(args.id, args.out, overwrite=args.force)
+    _print_summary({"id": args.id, "path": str(path)}, as_json=args.json)
+    return 0
+
+
+def _search_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("query", nargs="?", default="", help="words of the name or tags")
+    parser.add_argument("--photo", type=Path, help="search by this photo (PNG or JPEG) instead")
+    parser.add_argument("--lab", help="only this lab's objects")
+    parser.add_argument("--robot", help="only objects scanned by this robot")
+    parser.add_argument("--kind", choices=("basic", "minimal"), help="only this scan kind")
+    parser.add_argument("--limit", type=int, default=20, help="results to show (1-200)")
+    _remote_args(parser, token=False)
+
+
+def _search_run(args: argparse.Namespace) -> int:
+
+    client = _client(args, need_token=False)
+    with client:
+        if args.photo is not None:
+            if not args.photo.is_file():
+                raise ConfigError(f"--photo {args.photo}: no such file")
+            items = client.search_photo(args.photo, top=min(args.limit, 50))["results"]
+        else:
+            items = client.search(
+                args.query, lab=args.lab, robot=args.robot, scan_kind=args.kind, limit=args.limit
+            )["items"]
+    if args.json:
+        print(json.dumps(items, indent=2, sort_keys=True))
+        return 0
+    if not items:
+        print("no objects found")
+    for item in items:
+        score = f"  score {item['score']:.2f}" if "score" in item else ""
+        print(
+            f"{item['model_id']}  v{item['version']}  {item['name']}  ({item['lab']}, "
+            f"{item['scan_kind']}, {item['crop_count']} crops){score}"
+        )
+    return 0
+
+
 def _print_summary(summary: dict[str, object], *, as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=2, sort_keys=True))
@@ -285,6 +506,41 @@ COMMANDS: tuple[Command, ...] = (
         example="moc model validate models/3f2a.../",
         add_arguments=_validate_args,
         run=_validate_run,
+    ),
+    Command(
+        words=("serve",),
+        help="run the object database server (website at /, API docs at /docs)",
+        example="moc serve --data moc-data --port 8080",
+        add_arguments=_serve_args,
+        run=_serve_run,
+    ),
+    Command(
+        words=("token", "create"),
+        help="create a lab's API token on the server's database (printed once)",
+        example="moc token create --lab brown-h2r --data moc-data",
+        add_arguments=_token_args,
+        run=_token_run,
+    ),
+    Command(
+        words=("push",),
+        help="upload a model folder to an object database (queued when it is unreachable)",
+        example="moc push models/mug --server http://127.0.0.1:8080 --token moc_...",
+        add_arguments=_push_args,
+        run=_push_run,
+    ),
+    Command(
+        words=("pull",),
+        help="download a model (or an object's latest version) from an object database",
+        example="moc pull 6655e87b-... --server http://127.0.0.1:8080 --out models/mug",
+        add_arguments=_pull_args,
+        run=_pull_run,
+    ),
+    Command(
+        words=("search",),
+        help="search an object database by words, filters or a photo",
+        example="moc search mug --server http://127.0.0.1:8080",
+        add_arguments=_search_args,
+        run=_search_run,
     ),
     Command(
         words=("demo",),

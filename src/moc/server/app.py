@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -14,8 +13,9 @@ from pydantic import BaseModel, Field
 from sqlalchemy import text
 from starlette.concurrency import run_in_threadpool
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, ModelFormatError
 from moc.model import SCAN_KINDS
+from moc.model.schema import check_model_id
 from moc.server.blobs import BlobStore, ChecksumMismatchError, StorageError, UploadTooLargeError
 from moc.server.catalog import Catalog, Lab
 from moc.server.db import DatabaseError, make_engine
@@ -31,7 +31,6 @@ from moc.server.photo import MAX_PHOTO_BYTES, PhotoIndex, decode_photo
 # Metadata back ends by URL scheme; the embedded default keeps it beside the blobs.
 DATABASE_SCHEMES: tuple[str, ...] = ("sqlite", "postgresql")
 API = "/api/v1"
-_MODEL_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 STALE_UPLOAD_S = 7 * 24 * 3600.0
 
 
@@ -99,11 +98,13 @@ async def _read_body(request: Request, limit: int) -> bytes:
 
 
 def _check_model_id(model_id: str) -> str:
-    if not _MODEL_ID.match(model_id):
-        raise RequestError(
-            f"model id must be 1-64 letters, digits, '.', '_' or '-', got {model_id[:80]!r}"
-        )
-    return model_id
+    """model_id if it is a model id (a canonical UUID), else a 400 naming the problem."""
+    if len(model_id) > 64:
+        raise RequestError(f"model id must be a UUID, got {len(model_id)} characters")
+    try:
+        return check_model_id(model_id, "model id")
+    except ModelFormatError as exc:
+        raise RequestError(str(exc)) from None
 
 
 def _lab(request: Request, authorization: str | None) -> Lab | None:

@@ -33,6 +33,10 @@ MAX_PATH_CHARS = 255
 _COMPONENT = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]*$")
 MAX_TERMS = 64
 MAX_TERM_CHARS = 64
+# What the catalog keeps of a model's texts; longer is refused, never cut silently.
+TEXT_LIMITS = {"name": 200, "robot": 200, "site": 200, "description": 20_000}
+MAX_TAGS = 64
+MAX_TAG_CHARS = 64
 
 
 class RequestError(MocError):
@@ -166,6 +170,7 @@ class VersionInfo:
 def describe_model(model: ObjectModel, format_version: str, paths: list[str]) -> VersionInfo:
     """The catalog record of a validated model (its files' paths), with its page's summary."""
     meta = model.metadata
+    _check_texts(meta.name, meta.robot, meta.site, meta.description, meta.tags)
     grasps = model.grasps
     per_proposal: dict[int, list[int]] = {}
     for attempt in grasps.attempts:
@@ -237,6 +242,25 @@ def describe_model(model: ObjectModel, format_version: str, paths: list[str]) ->
         thumbnail_path=crop_files[len(crop_files) // 2] if crop_files else None,
         summary=summary,
     )
+
+
+def _check_texts(name: str, robot: str, site: str, description: str, tags: tuple[str, ...]) -> None:
+    for field_name, value in zip(TEXT_LIMITS, (name, robot, site, description), strict=True):
+        if len(value) > TEXT_LIMITS[field_name]:
+            raise RequestError(
+                f"model.yaml: {field_name} has {len(value)} characters, the limit is "
+                f"{TEXT_LIMITS[field_name]}",
+                status=422,
+            )
+    if len(tags) > MAX_TAGS:
+        raise RequestError(f"model.yaml: {len(tags)} tags, the limit is {MAX_TAGS}", status=422)
+    for tag in tags:
+        if len(tag) > MAX_TAG_CHARS:
+            raise RequestError(
+                f"model.yaml: tag {tag[:40]!r}… has {len(tag)} characters, the limit is "
+                f"{MAX_TAG_CHARS}",
+                status=422,
+            )
 
 
 @contextmanager
