@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# Idempotent set-up: Debian packages for headless rendering, then .venv with moc and its extras.
+# Idempotent set-up: Debian packages for headless rendering and the browser tests (chromium),
+# then .venv with moc and its extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglib2.0-0)
+# chromium: tests/server/test_browser.py drives Debian's build through Playwright, so no
+# browser is ever downloaded.
+DEB_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglib2.0-0 chromium)
 PYTHON=${PYTHON:-python3}
 VENV=.venv
 EXTRAS=${MOC_EXTRAS:-sim,server,dev}

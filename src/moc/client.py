@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import hashlib
 import http.client
+import io
 import json
 import os
 import random
 import shutil
+import tarfile
 import tempfile
 import time
 import uuid
@@ -32,6 +34,8 @@ from moc.model.files import list_folder
 Progress = Callable[[str, int, int], None]
 RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
 CHUNK_BYTES = 8 * 1024 * 1024  # files above this go in resumable chunks
+BUNDLE_FILE_BYTES = 1024 * 1024  # files up to this size travel in bundles
+BUNDLE_FILES = 512  # at most this many files per bundle
 
 
 class ServerError(MocError):
@@ -233,7 +237,18 @@ class Client:
         total = sum(f["size_bytes"] for f in missing)
         done = 0
         self._report("upload", done, total)
-        for entry in missing:
+        # Small files travel together (one request per bundle), the others one by one.
+        small = [
+            e
+            for e in missing
+            if e["size_bytes"] <= BUNDLE_FILE_BYTES and not e.get("received_bytes")
+        ]
+        large = [e for e in missing if e not in small]
+        for bundle in _bundles(small, self.chunk_bytes):
+            self._send_bundle(upload_id, root, bundle)
+            done += sum(e["size_bytes"] for e in bundle)
+            self._report("upload", done, total)
+        for entry in large:
             self._send_file(upload_id, root / entry["path"], entry)
             done += entry["size_bytes"]
             self._report("upload", done, total)
@@ -241,6 +256,21 @@ class Client:
             "POST", f"/api/v1/uploads/{upload_id}/commit"
         ).json()
         return committed
+
+    def _send_bundle(self, upload_id: str, root: Path, entries: list[dict[str, Any]]) -> None:
+        buffer = io.BytesIO()
+        with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+            for entry in entries:
+                info = tarfile.TarInfo(entry["sha256"])
+                info.size = int(entry["size_bytes"])
+                with (root / entry["path"]).open("rb") as handle:
+                    tar.addfile(info, handle)
+        self.request(
+            "POST",
+            f"/api/v1/uploads/{upload_id}/bundle",
+            body=buffer.getvalue(),
+            headers={"Content-Type": "application/x-tar"},
+        )
 
     def _send_file(self, upload_id: str, path: Path, entry: Mapping[str, Any]) -> None:
         url = f"/api/v1/uploads/{upload_id}/blobs/{entry['sha256']}"
@@ -359,6 +389,20 @@ class Client:
     def _report(self, phase: str, done: int, total: int) -> None:
         if self.progress is not None:
             self.progress(phase, done, total)
+
+
+def _bundles(entries: list[dict[str, Any]], max_bytes: int) -> Iterator[list[dict[str, Any]]]:
+    """entries in groups of at most max_bytes (and at most BUNDLE_FILES files) each."""
+    group: list[dict[str, Any]] = []
+    size = 0
+    for entry in entries:
+        if group and (size + entry["size_bytes"] > max_bytes or len(group) >= BUNDLE_FILES):
+            yield group
+            group, size = [], 0
+        group.append(entry)
+        size += int(entry["size_bytes"])
+    if group:
+        yield group
 
 
 def _query_value(value: Any) -> Any:

@@ -34,10 +34,12 @@ def test_sigkill_during_an_upload_leaves_no_partial_model_and_the_push_resumes(
             server.kill()
 
     try:
+        # Small bundles, so the upload takes many requests and the kill lands amid them.
         first = Client(
             server.url,
             token=token,
             progress=kill_halfway,
+            chunk_bytes=16384,
             retry=RetryPolicy(attempts=2, backoff_s=0.05),
         )
         with first, pytest.raises(Exception, match="failed 2 times"):
@@ -50,7 +52,10 @@ def test_sigkill_during_an_upload_leaves_no_partial_model_and_the_push_resumes(
             assert reader.stats()["versions"] == 0
 
         sent: list[tuple[str, int, int]] = []
-        with Client(server.url, token=token, progress=lambda *a: sent.append(a)) as second:
+        second = Client(
+            server.url, token=token, progress=lambda *a: sent.append(a), chunk_bytes=16384
+        )
+        with second:
             record = second.push(folder)
         assert record["model_id"] == model.metadata.id
         resent = max(s[2] for s in sent)
@@ -68,7 +73,10 @@ def test_sigkill_during_an_upload_leaves_no_partial_model_and_the_push_resumes(
                 threading.Thread(target=server.start, daemon=True).start()
 
         patient = RetryPolicy(attempts=12, backoff_s=0.25, max_backoff_s=2.0)
-        with Client(server.url, token=token, progress=kill_and_restart, retry=patient) as third:
+        third = Client(
+            server.url, token=token, progress=kill_and_restart, retry=patient, chunk_bytes=16384
+        )
+        with third:
             record = third.push(other)
         assert restarted.is_set()
         _check_intact(server.url, other, record["model_id"])

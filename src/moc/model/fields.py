@@ -20,12 +20,21 @@ class Flow(list[Any]):
     """A list written in YAML flow style ([a, b, c]): poses, shapes, short vectors."""
 
 
-class _Dumper(yaml.SafeDumper):
+# libyaml's parser and emitter when PyYAML has them (same documents, ~10x faster: a
+# server validates every upload's YAML); the pure-Python ones otherwise.
+_SafeLoader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_SafeDumper: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+class _Dumper(_SafeDumper):  # type: ignore[misc]
     """SafeDumper that writes Flow lists inline; everything it writes safe_load reads back."""
 
 
-def _represent_flow(dumper: yaml.SafeDumper, data: Flow) -> yaml.Node:
-    return dumper.represent_sequence("tag:yaml.org,2002:seq", list(data), flow_style=True)
+def _represent_flow(dumper: Any, data: Flow) -> yaml.Node:
+    node: yaml.Node = dumper.represent_sequence(
+        "tag:yaml.org,2002:seq", list(data), flow_style=True
+    )
+    return node
 
 
 _Dumper.add_representer(Flow, _represent_flow)
@@ -88,7 +97,7 @@ def load_yaml(file: str, data: bytes) -> Fields:
             f"{file}: not UTF-8 text ({error.reason} at byte {error.start})"
         ) from None
     try:
-        top = yaml.safe_load(text)
+        top = yaml.load(text, Loader=_SafeLoader)
     except yaml.YAMLError as error:
         where = ""
         mark = getattr(error, "problem_mark", None)

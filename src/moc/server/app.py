@@ -24,6 +24,7 @@ from moc.server.ingest import (
     build_archive,
     check_manifest,
     extract_archive,
+    store_bundle,
     validate_upload,
 )
 from moc.server.photo import MAX_PHOTO_BYTES, PhotoIndex, decode_photo
@@ -247,6 +248,19 @@ def create_app(settings: ServerSettings) -> FastAPI:
             raise RequestError(f"{entry.path}: announced {entry.size_bytes} bytes, got {len(body)}")
         await run_in_threadpool(blobs.put, body, sha256=sha256)
         return {"sha256": sha256, "size_bytes": len(body), "complete": True}
+
+    @app.post(
+        f"{API}/uploads/{{upload_id}}/bundle",
+        status_code=201,
+        summary="Send several whole files of an upload as one uncompressed tar "
+        "(members named by their sha256)",
+    )
+    async def post_bundle(upload_id: str, request: Request, lab: Writer) -> dict[str, Any]:
+        upload = await run_in_threadpool(catalog.get_upload, upload_id, lab)
+        body = await _read_body(request, settings.max_request_bytes)
+        wanted = {e.sha256: e for e in upload["manifest"]}
+        stored = await run_in_threadpool(store_bundle, body, blobs, wanted)
+        return {"stored": stored}
 
     @app.patch(
         f"{API}/uploads/{{upload_id}}/blobs/{{sha256}}",

@@ -11,6 +11,7 @@ import base64
 import hashlib
 import re
 import secrets
+import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -77,9 +78,16 @@ def _decode_cursor(cursor: str) -> tuple[datetime, int]:
 class Catalog:
     """The metadata store over one SQLAlchemy engine (SQLite or PostgreSQL)."""
 
-    def __init__(self, engine: Engine) -> None:
-        """A catalog on engine; call migrate() before first use."""
+    def __init__(self, engine: Engine, *, token_cache_s: float = 5.0) -> None:
+        """A catalog on engine; call migrate() before first use.
+
+        Token lookups are remembered for token_cache_s seconds (every request of a push
+        carries the token): a revoked token stops working within that time everywhere,
+        at once in this process.
+        """
         self.engine = engine
+        self.token_cache_s = token_cache_s
+        self._tokens: dict[str, tuple[Lab, float]] = {}
 
     def migrate(self) -> int:
         """Create or upgrade the schema; the version found before."""
@@ -122,19 +130,31 @@ class Catalog:
                 .where(tokens.c.lab_id == lab_id, tokens.c.revoked_at.is_(None))
                 .values(revoked_at=_now())
             )
+            self._tokens.clear()
             return int(result.rowcount)
 
     def lab_for_token(self, token: str) -> Lab | None:
         """The lab a valid, unrevoked token belongs to; None otherwise."""
         if not token.startswith(TOKEN_PREFIX) or len(token) > 200:
             return None
+        digest = _token_digest(token)
+        now = time.monotonic()
+        cached = self._tokens.get(digest)
+        if cached is not None and cached[1] > now:
+            return cached[0]
         with self.engine.connect() as conn:
             row = conn.execute(
                 select(labs.c.id, labs.c.name)
                 .join(tokens, tokens.c.lab_id == labs.c.id)
-                .where(tokens.c.token_sha256 == _token_digest(token), tokens.c.revoked_at.is_(None))
+                .where(tokens.c.token_sha256 == digest, tokens.c.revoked_at.is_(None))
             ).first()
-        return None if row is None else Lab(id=row.id, name=row.name)
+        if row is None:
+            return None
+        lab = Lab(id=row.id, name=row.name)
+        if len(self._tokens) > 10_000:
+            self._tokens.clear()
+        self._tokens[digest] = (lab, now + self.token_cache_s)
+        return lab
 
     # ------------------------------------------------------------------ uploads
     def open_upload(

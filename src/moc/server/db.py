@@ -36,7 +36,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.engine import Connection
 from sqlalchemy.exc import OperationalError
-from sqlalchemy.pool import NullPool
+from sqlalchemy.pool import QueuePool
 from sqlalchemy.types import TypeDecorator
 
 from moc.errors import ConfigError, MocError
@@ -232,10 +232,13 @@ def make_engine(url: str, *, pool_size: int = 16) -> Engine:
     """An engine for url with the settings moc relies on (WAL and full fsync on SQLite)."""
     sa_url = normalise_url(url)
     if sa_url.startswith("sqlite"):
+        # Kept-open connections: opening one (and its PRAGMAs) cost a fifth of an upload.
         engine = create_engine(
             sa_url,
             connect_args={"check_same_thread": False, "timeout": 60},
-            poolclass=NullPool if ":memory:" not in sa_url else None,
+            poolclass=QueuePool,
+            pool_size=pool_size,
+            max_overflow=pool_size,
         )
 
         @event.listens_for(engine, "connect")

@@ -375,6 +375,42 @@ def extract_archive(
     )
 
 
+def store_bundle(data: bytes, blobs: BlobStore, wanted: Mapping[str, FileEntry]) -> list[str]:
+    """Store the files of an upload bundle (an uncompressed tar, members named by sha256).
+
+    Every member must be a plain file of the upload (its name one of wanted's digests, its
+    size the announced one) and hash to its name; the digests stored.
+    """
+    try:
+        bundle = tarfile.open(fileobj=io.BytesIO(data), mode="r:")  # noqa: SIM115 (closed below)
+    except (tarfile.TarError, EOFError, OSError) as exc:
+        raise RequestError(f"bundle is not an uncompressed tar: {exc}") from None
+    stored: list[str] = []
+    try:
+        with bundle:
+            for member in _members(bundle):
+                entry = wanted.get(member.name)
+                if entry is None:
+                    raise RequestError(
+                        f"bundle member {member.name[:80]!r} is not the sha256 of a file of "
+                        "this upload",
+                        status=404,
+                    )
+                if not member.isfile() or member.size != entry.size_bytes:
+                    raise RequestError(
+                        f"bundle member for {entry.path} must be a plain file of "
+                        f"{entry.size_bytes} bytes"
+                    )
+                handle = bundle.extractfile(member)
+                if handle is None:
+                    raise RequestError(f"bundle member for {entry.path} cannot be read")
+                body = _read_capped(handle, member.size, member.size)
+                stored.append(blobs.put(body, sha256=entry.sha256))
+    except (tarfile.TarError, EOFError, OSError) as exc:
+        raise RequestError(f"bundle is damaged or truncated: {exc}") from None
+    return stored
+
+
 def _members(archive: tarfile.TarFile) -> Iterator[tarfile.TarInfo]:
     while (member := archive.next()) is not None:
         yield member
