@@ -2,13 +2,17 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint typecheck pytest bench clean
+.PHONY: setup demo demo-stop test lint typecheck pytest bench clean
 
 setup:
 	@bash scripts/setup.sh
 
 demo: setup
 	$(BIN)/moc demo --out demo-output
+
+# The demo leaves its object database running (so its page can be opened); this stops it.
+demo-stop:
+	@test ! -x $(BIN)/python || $(BIN)/python -c "from moc.server.local import stop_local_server as s; print('stopped' if s('demo-output/server') else 'no demo server running')"
 
 lint: setup
 	$(BIN)/ruff check src tests benchmarks scripts
@@ -25,5 +29,5 @@ test: lint typecheck pytest
 bench: setup
 	$(BIN)/python benchmarks/sim_speed.py
 
-clean:
+clean: demo-stop
 	rm -rf $(VENV) demo-output .pytest_cache .mypy_cache .ruff_cache

@@ -34,6 +34,25 @@ if [ ${#missing[@]} -gt 0 ]; then
   fi
 fi
 
+# PostgreSQL: the server's PostgreSQL tests use the machine's cluster (they fail under
+# CI=true when it is unreachable). Start installed clusters that are down.
+if command -v pg_lsclusters >/dev/null 2>&1; then
+  while read -r version cluster _port status _rest; do
+    if [ "$status" = "down" ]; then
+      if [ "$(id -u)" -eq 0 ]; then
+        echo "setup: starting PostgreSQL $version/$cluster"
+        pg_ctlcluster --skip-systemctl-redirect "$version" "$cluster" start ||
+          echo "setup: could not start PostgreSQL $version/$cluster" >&2
+      else
+        echo "setup: PostgreSQL $version/$cluster is down; start it: sudo pg_ctlcluster $version $cluster start" >&2
+      fi
+    fi
+  done < <(pg_lsclusters --no-header 2>/dev/null)
+else
+  echo "setup: PostgreSQL is not installed: the PostgreSQL tests skip (and fail under CI=true);" \
+    "install the postgresql package or point MOC_TEST_POSTGRES_URL at a server" >&2
+fi
+
 if ! "$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' 2>/dev/null; then
   echo "setup: moc needs Python >= 3.11 as '$PYTHON' (set PYTHON=/path/to/python3.11)" >&2
   exit 1

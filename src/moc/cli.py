@@ -74,7 +74,40 @@ def _demo_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder")
     parser.add_argument("--object", default="ycb:025_mug", help="object to show")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulation")
+    parser.add_argument("--port", type=int, default=8080, help="port of the demo's server")
+    parser.add_argument(
+        "--no-server", action="store_true", help="do not start a server or push the model"
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _demo_share(out: Path, model_dir: Path, port: int) -> dict[str, object]:
+    """Start (or reuse) the demo's embedded server, push the model; where to see it."""
+    from moc.client import Client
+    from moc.server.catalog import Catalog
+    from moc.server.db import make_engine
+    from moc.server.local import ensure_local_server
+
+    data = out / "server"
+    server = ensure_local_server(data, port=port)
+    token_file = data / "demo-token"
+    if token_file.is_file():
+        token = token_file.read_text().strip()
+    else:
+        catalog = Catalog(make_engine(f"sqlite:///{data / 'moc.sqlite3'}"))
+        token = catalog.create_token("demo-lab", label="moc demo")
+        token_file.write_text(token + "\n")
+        token_file.chmod(0o600)
+    with Client(server.url, token=token) as client:
+        record = client.push(model_dir)
+    return {
+        "server_url": server.url + "/",
+        "server_pid": server.pid,
+        "server_started": server.started,
+        "server_log": str(server.log),
+        "model_url": f"{server.url}/models/{record['model_id']}",
+        "model_id": record["model_id"],
+    }
 
 
 def _demo_run(args: argparse.Namespace) -> int:
@@ -100,14 +133,22 @@ def _demo_run(args: argparse.Namespace) -> int:
         overwrite=True,
         progress=_progress_printer(not args.json),
     )
+    shared = None if args.no_server else _demo_share(args.out, model_dir, args.port)
     if args.json:
-        _print_summary({"snapshot": snapshot, "scan": scan}, as_json=True)
+        _print_summary({"snapshot": snapshot, "scan": scan, "shared": shared}, as_json=True)
         return 0
     print("moc demo: simulated Baxter workcell (MuJoCo)")
     print(f"wrote the wrist image to {image_path.resolve()}")
     print(f"basic scan of {args.object}:")
     _print_summary(scan, as_json=False)
     print(format_summary(validate_model(model_dir)))
+    if shared is not None:
+        how = "started" if shared["server_started"] else "already running"
+        print(
+            f"object database (embedded SQLite): {shared['server_url']} ({how}, pid "
+            f"{shared['server_pid']}; stop it with: kill {shared['server_pid']})"
+        )
+        print(f"pushed the scanned model; its page: {shared['model_url']}")
     return 0
 
 
@@ -140,12 +181,20 @@ def _scan_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="model folder to write")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulation and scan")
     parser.add_argument("--force", action="store_true", help="replace an existing model folder")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--push", action="store_true", help="upload the model to --server after the scan"
+    )
+    parser.add_argument(
+        "--no-queue", action="store_true", help="with --push: fail instead of queueing"
+    )
+    _remote_args(parser, token=True)
 
 
 def _scan_run(args: argparse.Namespace) -> int:
     from moc.sim.workflows import scan_in_sim
+
+    if args.push:
+        _client(args, need_token=True)  # a missing --server or --token fails before the scan
 
     summary = scan_in_sim(
         object_name=args.object,
@@ -155,8 +204,13 @@ def _scan_run(args: argparse.Namespace) -> int:
         overwrite=args.force,
         progress=_progress_printer(not args.quiet and not args.json),
     )
+    queued = False
+    if args.push:
+        pushed = push_model(args, args.out)
+        queued = bool(pushed.get("queued"))
+        summary = {**summary, "push": pushed}
     _print_summary(summary, as_json=args.json)
-    return 0
+    return 3 if queued else 0
 
 
 def _detect_args(parser: argparse.ArgumentParser) -> None:

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import socket
+import urllib.request
 from pathlib import Path
 
 import pytest
 
 from moc.cli import main
 from moc.model import read_model
+from moc.server.local import stop_local_server
 
 SCAN_KEYS = {
     "model",
@@ -126,10 +129,61 @@ def test_demo_prints_the_image_and_the_model_summary(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     monkeypatch.setenv("MOC_CACHE_DIR", str(cache_env))
-    assert main(["demo", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert f"wrote the wrist image to {(tmp_path / 'wrist.png').resolve()}" in out
-    assert "valid object model" in out
-    assert "crops         144" in out
-    model = read_model(tmp_path / "models" / "ycb_025_mug")
-    assert model.depth is not None and model.grasps.proposals
+    port = _free_port()
+    try:
+        assert main(["demo", "--out", str(tmp_path), "--port", str(port)]) == 0
+        out = capsys.readouterr().out
+        assert f"wrote the wrist image to {(tmp_path / 'wrist.png').resolve()}" in out
+        assert "valid object model" in out
+        assert "crops         144" in out
+        model = read_model(tmp_path / "models" / "ycb_025_mug")
+        assert model.depth is not None and model.grasps.proposals
+        # The demo's server keeps running and shows the pushed model's page.
+        page_url = f"http://127.0.0.1:{port}/models/{model.metadata.id}"
+        assert f"pushed the scanned model; its page: {page_url}" in out
+        with urllib.request.urlopen(page_url, timeout=30) as response:
+            page = response.read().decode()
+        assert "ycb:025_mug" in page and 'id="crops"' in page
+        # A second demo reuses the running server.
+        assert main(["demo", "--out", str(tmp_path), "--port", str(port), "--json"]) == 0
+        shared = json.loads(capsys.readouterr().out)["shared"]
+        assert shared["server_started"] is False
+        assert shared["server_url"] == f"http://127.0.0.1:{port}/"
+    finally:
+        assert stop_local_server(tmp_path / "server")
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+@pytest.mark.slow
+def test_scan_push_uploads_the_new_model(
+    tmp_path: Path,
+    cache_env: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from tests.server.conftest import ServerProcess, server_token
+
+    monkeypatch.setenv("MOC_CACHE_DIR", str(cache_env))
+    monkeypatch.setenv("MOC_QUEUE_DIR", str(tmp_path / "queue"))
+    out = tmp_path / "mug"
+    base = ["scan", "--object", "ycb:025_mug", "--kind", "minimal", "--out", str(out)]
+    assert main([*base, "--push"]) == 2  # no server given: refused before scanning
+    assert "no server" in capsys.readouterr().err and not out.exists()
+    server = ServerProcess(tmp_path / "data").start()
+    try:
+        token = server_token(server, "lab-scan")
+        push = ["--push", "--server", server.url, "--token", token, "--json"]
+        assert main([*base, *push]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        model = read_model(out)
+        assert summary["push"]["model_id"] == model.metadata.id
+        with urllib.request.urlopen(f"{server.url}/api/v1/models/{model.metadata.id}") as r:
+            assert json.load(r)["crop_count"] == 144
+    finally:
+        server.stop()
