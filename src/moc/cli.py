@@ -311,24 +311,46 @@ def _serve_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
     parser.add_argument("--port", type=int, default=8080, help="port to listen on")
     parser.add_argument("--private", action="store_true", help="reads need a token too")
+    parser.add_argument(
+        "--workers", type=int, default=1, help="server processes (one per core for a busy server)"
+    )
 
 
 def _serve_run(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from moc.server.app import create_app
+    from moc.server.app import SETTINGS_ENV, create_app
 
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port must be 0..65535, got {args.port}")
+    if not 1 <= args.workers <= 64:
+        raise ConfigError(f"--workers must be 1..64, got {args.workers}")
     settings = _server_settings(args)
-    app = create_app(settings)
+    app = create_app(settings)  # also checks the database and migrates it, once
     print(
         f"moc serve: {settings.resolved_database_url.split(':', 1)[0]} metadata, "
-        f"data in {Path(settings.data_dir).resolve()}, http://{args.host}:{args.port}/",
+        f"data in {Path(settings.data_dir).resolve()}, {args.workers} worker(s), "
+        f"http://{args.host}:{args.port}/",
         file=sys.stderr,
         flush=True,
     )
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", timeout_keep_alive=30)
+    common = {
+        "host": args.host,
+        "port": args.port,
+        "log_level": "warning",
+        "timeout_keep_alive": 30,
+    }
+    if args.workers == 1:
+        uvicorn.run(app, **common)
+        return 0
+    # Worker processes build their own app from the same settings (passed in the environment).
+    os.environ[SETTINGS_ENV] = settings.to_json()
+    uvicorn.run(
+        "moc.server.app:app_from_environment",
+        factory=True,
+        workers=args.workers,
+        **common,  # type: ignore[arg-type]
+    )
     return 0
 
 

@@ -162,10 +162,17 @@ def free_port() -> int:
 class ServerProcess:
     """`moc serve` in a child process (so a test can SIGKILL it and start it again)."""
 
-    def __init__(self, data_dir: Path, database_url: str | None = None, port: int | None = None):
+    def __init__(
+        self,
+        data_dir: Path,
+        database_url: str | None = None,
+        port: int | None = None,
+        workers: int = 1,
+    ):
         """A server on data_dir (and database_url) at a free port; not started yet."""
         self.data_dir = data_dir
         self.database_url = database_url
+        self.workers = workers
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.process: Any = None
@@ -189,6 +196,8 @@ class ServerProcess:
         ]
         if self.database_url:
             command += ["--database", self.database_url]
+        if self.workers > 1:
+            command += ["--workers", str(self.workers)]
         self.process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

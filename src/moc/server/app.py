@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import text
 from starlette.concurrency import run_in_threadpool
@@ -29,6 +31,7 @@ from moc.server.ingest import (
 )
 from moc.server.photo import MAX_PHOTO_BYTES, PhotoIndex, decode_photo
 
+SETTINGS_ENV = "MOC_SERVER_SETTINGS"  # JSON settings of worker processes
 # Metadata back ends by URL scheme; the embedded default keeps it beside the blobs.
 DATABASE_SCHEMES: tuple[str, ...] = ("sqlite", "postgresql")
 API = "/api/v1"
@@ -63,6 +66,19 @@ class ServerSettings:
         ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    def to_json(self) -> str:
+        """The settings as JSON (for worker processes; see app_from_environment)."""
+        fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        fields["data_dir"] = str(Path(self.data_dir).resolve())
+        return json.dumps(fields)
+
+    @classmethod
+    def from_json(cls, text: str) -> ServerSettings:
+        """Settings from to_json's text."""
+        fields = json.loads(text)
+        fields["data_dir"] = Path(fields["data_dir"])
+        return cls(**fields)
 
     @property
     def resolved_database_url(self) -> str:
@@ -189,7 +205,7 @@ def create_app(settings: ServerSettings) -> FastAPI:
 
     # ------------------------------------------------------------------ uploads
     @app.post(f"{API}/uploads", status_code=201, summary="Open or resume a model upload")
-    def open_upload(body: UploadRequest, lab: Writer, response: Response) -> dict[str, Any]:
+    def open_upload(body: UploadRequest, lab: Writer) -> JSONResponse:
         """Announce a model folder's files; the answer says which ones the server still needs."""
         model_id = _check_model_id(body.model_id)
         manifest = check_manifest(
@@ -199,9 +215,10 @@ def create_app(settings: ServerSettings) -> FastAPI:
         )
         opened = catalog.open_upload(lab, model_id, manifest)
         if opened["state"] == "committed":
-            response.status_code = 200
-            return {**opened, "missing": [], "model": catalog.get_version(model_id)}
-        return {**opened, "missing": _missing(opened["upload_id"], manifest)}
+            record = catalog.get_version(model_id)
+            return JSONResponse({**opened, "missing": [], "model": record}, status_code=200)
+        missing = _missing(opened["upload_id"], manifest)
+        return JSONResponse({**opened, "missing": missing}, status_code=201)
 
     def _partial_id(upload_id: str, digest: str) -> str:
         return f"{upload_id}-{digest[:16]}"
@@ -295,10 +312,14 @@ def create_app(settings: ServerSettings) -> FastAPI:
         status_code=201,
         summary="Check the complete upload as a model and publish it (atomic)",
     )
-    def commit_upload(upload_id: str, lab: Writer) -> dict[str, Any]:
+    def commit_upload(upload_id: str, lab: Writer) -> JSONResponse:
         upload = catalog.get_upload(upload_id, lab)
         info = validate_upload(blobs, upload["manifest"], model_id=upload["model_id"])
-        return catalog.commit(lab, upload_id, info, upload["manifest"])
+        # A plain JSON response: the record is JSON already, and an upload's hot path
+        # should not pay for FastAPI's generic encoding of it.
+        return JSONResponse(
+            catalog.commit(lab, upload_id, info, upload["manifest"]), status_code=201
+        )
 
     @app.post(
         f"{API}/models",
@@ -423,3 +444,11 @@ def create_app(settings: ServerSettings) -> FastAPI:
 
     add_web_routes(app, catalog)
     return app
+
+
+def app_from_environment() -> FastAPI:
+    """The app for the settings in $MOC_SERVER_SETTINGS (a `moc serve --workers` process)."""
+    text = os.environ.get(SETTINGS_ENV)
+    if not text:
+        raise ConfigError(f"{SETTINGS_ENV} is not set: start workers with moc serve --workers N")
+    return create_app(ServerSettings.from_json(text))

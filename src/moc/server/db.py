@@ -9,7 +9,10 @@ start together do not race, and refuses a database written by a newer moc.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+import threading
+import weakref
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -272,9 +275,26 @@ def make_engine(url: str, *, pool_size: int = 16) -> Engine:
     raise ConfigError(f"database URL {url!r} is not supported; use sqlite:///… or postgresql://…")
 
 
-def write_transaction(engine: Engine) -> Any:
-    """A context manager: one write transaction (SQLite takes its lock at the start)."""
-    return engine.execution_options(sqlite_immediate=True).begin()
+_WRITE_LOCKS: weakref.WeakKeyDictionary[Engine, threading.Lock] = weakref.WeakKeyDictionary()
+_LOCKS_GUARD = threading.Lock()
+
+
+@contextmanager
+def write_transaction(engine: Engine) -> Iterator[Connection]:
+    """One write transaction; on SQLite, writers of this process also queue on a lock.
+
+    SQLite lets one writer in at a time and makes the others retry after sleeps of up to
+    100 ms; queueing this process's writers on a lock instead hands the database straight
+    to the next one (other processes still go through SQLite's own locking).
+    """
+    if engine.dialect.name != "sqlite":
+        with engine.begin() as conn:
+            yield conn
+        return
+    with _LOCKS_GUARD:
+        lock = _WRITE_LOCKS.setdefault(engine, threading.Lock())
+    with lock, engine.execution_options(sqlite_immediate=True).begin() as conn:
+        yield conn
 
 
 def current_version(conn: Connection) -> int:
