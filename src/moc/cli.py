@@ -182,6 +182,11 @@ def _scan_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulation and scan")
     parser.add_argument("--force", action="store_true", help="replace an existing model folder")
     parser.add_argument(
+        "--supersedes",
+        metavar="MODEL_ID",
+        help="this is a re-scan: the new model is the next version of that model's object",
+    )
+    parser.add_argument(
         "--push", action="store_true", help="upload the model to --server after the scan"
     )
     parser.add_argument(
@@ -203,6 +208,7 @@ def _scan_run(args: argparse.Namespace) -> int:
         seed=args.seed,
         overwrite=args.force,
         progress=_progress_printer(not args.quiet and not args.json),
+        supersedes=args.supersedes,
     )
     queued = False
     if args.push:

@@ -185,5 +185,10 @@ def test_scan_push_uploads_the_new_model(
         assert summary["push"]["model_id"] == model.metadata.id
         with urllib.request.urlopen(f"{server.url}/api/v1/models/{model.metadata.id}") as r:
             assert json.load(r)["crop_count"] == 144
+        # A re-scan of the same object is its next version, never an overwrite.
+        again = [*base, "--force", "--supersedes", model.metadata.id, *push]
+        assert main(again) == 0
+        rescan = json.loads(capsys.readouterr().out)["push"]
+        assert rescan["object_id"] == model.metadata.id and rescan["version"] == 2
     finally:
         server.stop()

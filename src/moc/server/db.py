@@ -8,6 +8,7 @@ start together do not race, and refuses a database written by a newer moc.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import threading
 import weakref
@@ -275,25 +276,49 @@ def make_engine(url: str, *, pool_size: int = 16) -> Engine:
     raise ConfigError(f"database URL {url!r} is not supported; use sqlite:///… or postgresql://…")
 
 
-_WRITE_LOCKS: weakref.WeakKeyDictionary[Engine, threading.Lock] = weakref.WeakKeyDictionary()
+class _WriterLock:
+    """This process's SQLite writers queue on a thread lock, processes on a file lock."""
+
+    def __init__(self, database: str | None) -> None:
+        self._thread_lock = threading.Lock()
+        self._file = None if database is None else open(database + ".write-lock", "a+b")  # noqa: SIM115
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        with self._thread_lock:
+            if self._file is None:
+                yield
+                return
+            fcntl.flock(self._file.fileno(), fcntl.LOCK_EX)  # blocks without holding the GIL
+            try:
+                yield
+            finally:
+                fcntl.flock(self._file.fileno(), fcntl.LOCK_UN)
+
+
+_WRITE_LOCKS: weakref.WeakKeyDictionary[Engine, _WriterLock] = weakref.WeakKeyDictionary()
 _LOCKS_GUARD = threading.Lock()
 
 
 @contextmanager
 def write_transaction(engine: Engine) -> Iterator[Connection]:
-    """One write transaction; on SQLite, writers of this process also queue on a lock.
+    """One write transaction; on SQLite, writers queue on a lock first.
 
     SQLite lets one writer in at a time and makes the others retry after sleeps of up to
-    100 ms; queueing this process's writers on a lock instead hands the database straight
-    to the next one (other processes still go through SQLite's own locking).
+    100 ms; queueing writers (threads on a lock, server processes on a lock file beside
+    the database) hands the database straight to the next one.
     """
     if engine.dialect.name != "sqlite":
         with engine.begin() as conn:
             yield conn
         return
     with _LOCKS_GUARD:
-        lock = _WRITE_LOCKS.setdefault(engine, threading.Lock())
-    with lock, engine.execution_options(sqlite_immediate=True).begin() as conn:
+        lock = _WRITE_LOCKS.get(engine)
+        if lock is None:
+            database = engine.url.database
+            in_memory = not database or database == ":memory:"
+            lock = _WRITE_LOCKS[engine] = _WriterLock(None if in_memory else database)
+    with lock.held(), engine.execution_options(sqlite_immediate=True).begin() as conn:
         yield conn
 
 

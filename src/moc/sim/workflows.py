@@ -49,8 +49,13 @@ def scan_in_sim(
     seed: int = 0,
     overwrite: bool = False,
     progress: ProgressCallback | None = None,
+    supersedes: str | None = None,
 ) -> dict[str, object]:
-    """Scan object_name on the simulated Baxter and write the model folder at out."""
+    """Scan object_name on the simulated Baxter and write the model folder at out.
+
+    supersedes: the model id of an earlier scan of the same object; the new model is then
+    its next version (on the object database too).
+    """
     out = Path(out)
     if out.exists() and not overwrite:
         raise ConfigError(f"{out} already exists; pass --force to replace it")
@@ -74,7 +79,8 @@ def scan_in_sim(
         "table_T_object": {k: list(v) for k, v in truth.to_dict().items()},
     }
     model = dataclasses.replace(
-        result.model, metadata=dataclasses.replace(meta, attributes=attributes)
+        result.model,
+        metadata=dataclasses.replace(meta, attributes=attributes, supersedes=supersedes),
     )
     path = write_model(model, out, overwrite=overwrite)
     return {"model": str(path), "model_id": meta.id, **result.summary()}
