@@ -167,6 +167,7 @@ def create_app(settings: ServerSettings) -> FastAPI:
     blobs.sweep_partials(older_than_s=STALE_UPLOAD_S)
     catalog = Catalog(make_engine(settings.resolved_database_url))
     catalog.migrate()
+    catalog.analyze()  # fresh planner statistics: search plans depend on them
     photos = PhotoIndex(catalog, blobs, views_per_object=settings.photo_views_per_object)
     app = FastAPI(
         title="moc object database",

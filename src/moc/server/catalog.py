@@ -29,6 +29,7 @@ LAB_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 TOKEN_PREFIX = "moc_"
 MAX_PAGE = 200
 MAX_QUERY_WORDS = 16
+PLAN_CAP = 2000  # rows counted per candidate index when planning a search
 SORTABLE_FILTERS = ("lab", "robot", "scan_kind", "has_experiences", "since", "until")
 
 
@@ -504,47 +505,34 @@ class Catalog:
             raise RequestError(
                 f"a query may have at most {MAX_QUERY_WORDS} words, got {len(words)}"
             )
-        if words:
-            first = terms.alias("t0")
-            stmt = select(*self._COLUMNS).select_from(
-                first.join(versions, versions.c.seq == first.c.version_seq).join(
-                    labs, labs.c.id == versions.c.lab_id
-                )
-            )
-            # The longest word is likely the rarest: walk its index, probe the others.
-            words.sort(key=len, reverse=True)
-            stmt = stmt.where(first.c.term == words[0])
-            for word in words[1:]:
-                other = terms.alias()
-                stmt = stmt.where(
-                    exists().where(other.c.term == word, other.c.version_seq == first.c.version_seq)
-                )
-            key_time, key_seq = first.c.uploaded_at, first.c.version_seq
-        else:
-            stmt = select(*self._COLUMNS).select_from(
-                versions.join(labs, labs.c.id == versions.c.lab_id)
-            )
-            key_time, key_seq = versions.c.uploaded_at, versions.c.seq
-        stmt = stmt.where(versions.c.is_latest.is_(True), versions.c.deleted_at.is_(None))
-        if lab is not None:
-            stmt = stmt.where(labs.c.name == lab)
-        if robot is not None:
-            stmt = stmt.where(versions.c.robot == robot)
-        if scan_kind is not None:
-            stmt = stmt.where(versions.c.scan_kind == scan_kind)
-        if has_experiences is not None:
-            stmt = stmt.where(
-                versions.c.grasp_attempts > 0 if has_experiences else versions.c.grasp_attempts == 0
-            )
-        if since is not None:
-            stmt = stmt.where(key_time >= since)
-        if until is not None:
-            stmt = stmt.where(key_time < until)
-        if cursor:
-            at, seq = _decode_cursor(cursor)
-            stmt = stmt.where(or_(key_time < at, and_(key_time == at, key_seq < seq)))
-        stmt = stmt.order_by(key_time.desc(), key_seq.desc()).limit(limit + 1)
         with self.engine.connect() as conn:
+            lab_id = None
+            if lab is not None:
+                lab_id = conn.execute(select(labs.c.id).where(labs.c.name == lab)).scalar()
+                if lab_id is None:
+                    return {"items": [], "next_cursor": None}
+            stmt, key_time, key_seq = self._plan(conn, words, lab_id, robot)
+            stmt = stmt.where(versions.c.is_latest.is_(True), versions.c.deleted_at.is_(None))
+            if lab_id is not None:
+                stmt = stmt.where(versions.c.lab_id == lab_id)
+            if robot is not None:
+                stmt = stmt.where(versions.c.robot == robot)
+            if scan_kind is not None:
+                stmt = stmt.where(versions.c.scan_kind == scan_kind)
+            if has_experiences is not None:
+                stmt = stmt.where(
+                    versions.c.grasp_attempts > 0
+                    if has_experiences
+                    else versions.c.grasp_attempts == 0
+                )
+            if since is not None:
+                stmt = stmt.where(key_time >= since)
+            if until is not None:
+                stmt = stmt.where(key_time < until)
+            if cursor:
+                at, seq = _decode_cursor(cursor)
+                stmt = stmt.where(or_(key_time < at, and_(key_time == at, key_seq < seq)))
+            stmt = stmt.order_by(key_time.desc(), key_seq.desc()).limit(limit + 1)
             rows = list(conn.execute(stmt).mappings())
         items = [self._record(r) for r in rows[:limit]]
         next_cursor = None
@@ -553,8 +541,94 @@ class Catalog:
             next_cursor = _encode_cursor(last["uploaded_at"], int(last["seq"]))
         return {"items": items, "next_cursor": next_cursor}
 
-    def latest_since(self, seq: int, *, limit: int = 1000) -> list[dict[str, Any]]:
-        """Latest, undeleted versions with seq above seq, oldest first (for indexes to catch up)."""
+    def _plan(
+        self, conn: Connection, words: list[str], lab_id: int | None, robot: str | None
+    ) -> tuple[Any, Any, Any]:
+        """The search's driving index: the rarest of its words, its lab and its robot.
+
+        Each candidate's rows are counted up to PLAN_CAP on its own index; the smallest
+        drives the walk newest-first (it already is in upload order) and every other
+        condition is a check on the rows it yields. A page then reads about page-size rows
+        divided by the other conditions' selectivity, never a common word's whole list.
+        """
+        counts: list[tuple[int, int, str]] = []  # (capped rows, order, candidate)
+        for k, word in enumerate(words):
+            inner = select(terms.c.version_seq).where(terms.c.term == word).limit(PLAN_CAP)
+            counts.append((self._count(conn, inner), k, f"word:{word}"))
+        if lab_id is not None:
+            inner = (
+                select(versions.c.seq)
+                .where(versions.c.lab_id == lab_id, versions.c.is_latest.is_(True))
+                .limit(PLAN_CAP)
+            )
+            counts.append((self._count(conn, inner), len(counts), "lab"))
+        if robot is not None:
+            inner = (
+                select(versions.c.seq)
+                .where(versions.c.robot == robot, versions.c.is_latest.is_(True))
+                .limit(PLAN_CAP)
+            )
+            counts.append((self._count(conn, inner), len(counts), "robot"))
+        driver = min(counts)[2] if counts else "latest"
+        joined = versions.join(labs, labs.c.id == versions.c.lab_id)
+        if driver.startswith("word:"):
+            first = terms.alias("t0")
+            stmt = select(*self._COLUMNS).select_from(
+                first.join(versions, versions.c.seq == first.c.version_seq).join(
+                    labs, labs.c.id == versions.c.lab_id
+                )
+            )
+            stmt = stmt.where(first.c.term == driver[5:])
+            probe_seq, key_time, key_seq = (
+                first.c.version_seq,
+                first.c.uploaded_at,
+                first.c.version_seq,
+            )
+        else:
+            stmt = select(*self._COLUMNS).select_from(joined)
+            probe_seq, key_time, key_seq = versions.c.seq, versions.c.uploaded_at, versions.c.seq
+        for word in words:
+            if driver == f"word:{word}":
+                continue
+            other = terms.alias()
+            stmt = stmt.where(
+                exists().where(other.c.term == word, other.c.version_seq == probe_seq)
+            )
+        return stmt, key_time, key_seq
+
+    @staticmethod
+    def _count(conn: Connection, inner: Any) -> int:
+        return int(conn.execute(select(func.count()).select_from(inner.subquery())).scalar_one())
+
+    def analyze(self) -> None:
+        """Refresh the database's planner statistics (sampled: seconds even at 10^6 objects)."""
+        with self.engine.connect() as conn:
+            if self.backend == "sqlite":
+                conn.exec_driver_sql("PRAGMA analysis_limit=1000")
+                conn.exec_driver_sql("ANALYZE")
+            else:
+                conn.exec_driver_sql("ANALYZE labs, objects, versions, terms")
+            conn.commit()
+
+    def latest_since(self, seq: int, *, limit: int = 1000) -> list[tuple[int, str]]:
+        """(seq, object id) of latest, undeleted versions above seq, oldest first (cheap)."""
+        with self.engine.connect() as conn:
+            rows = conn.execute(
+                select(versions.c.seq, versions.c.object_id)
+                .where(
+                    versions.c.seq > seq,
+                    versions.c.is_latest.is_(True),
+                    versions.c.deleted_at.is_(None),
+                )
+                .order_by(versions.c.seq)
+                .limit(limit)
+            )
+            return [(int(r.seq), str(r.object_id)) for r in rows]
+
+    def index_rows(self, seqs: list[int]) -> list[dict[str, Any]]:
+        """What an index needs of these versions: seq, model and object id, name, summary."""
+        if not seqs:
+            return []
         with self.engine.connect() as conn:
             rows = conn.execute(
                 select(
@@ -563,15 +637,9 @@ class Catalog:
                     versions.c.object_id,
                     versions.c.name,
                     versions.c.summary,
-                    versions.c.thumbnail_path,
                 )
-                .where(
-                    versions.c.seq > seq,
-                    versions.c.is_latest.is_(True),
-                    versions.c.deleted_at.is_(None),
-                )
+                .where(versions.c.seq.in_(seqs))
                 .order_by(versions.c.seq)
-                .limit(limit)
             ).mappings()
             return [dict(r) for r in rows]
 

@@ -149,8 +149,21 @@ versions = Table(
     UniqueConstraint("object_id", "version", name="uq_versions_object_version"),
 )
 Index("ix_versions_latest_uploaded", versions.c.is_latest, versions.c.uploaded_at, versions.c.seq)
-Index("ix_versions_lab_uploaded", versions.c.lab_id, versions.c.uploaded_at, versions.c.seq)
-Index("ix_versions_robot_uploaded", versions.c.robot, versions.c.uploaded_at, versions.c.seq)
+# Schema 2: a lab's (or robot's) latest versions, newest first, as one index range.
+Index(
+    "ix_versions_lab_latest",
+    versions.c.lab_id,
+    versions.c.is_latest,
+    versions.c.uploaded_at,
+    versions.c.seq,
+)
+Index(
+    "ix_versions_robot_latest",
+    versions.c.robot,
+    versions.c.is_latest,
+    versions.c.uploaded_at,
+    versions.c.seq,
+)
 Index("ix_versions_object", versions.c.object_id, versions.c.version)
 
 files = Table(
@@ -204,11 +217,31 @@ class Migration:
 
 
 def _create_v1(conn: Connection) -> None:
-    # The tables as of schema 1; a later change to a table gets its own migration (ALTER),
-    # and this step then keeps a frozen copy of the version-1 definition.
+    # The tables as of schema 1; a later change to a table gets its own migration. New
+    # indexes live on the tables (so a fresh database gets them here already, and their
+    # migration creates them only if missing); the indexes they replaced are written out
+    # here as schema 1 had them, for the later migration to drop.
     metadata.create_all(
         conn, tables=[labs, tokens, objects, versions, files, terms, uploads], checkfirst=True
     )
+    conn.exec_driver_sql(
+        "CREATE INDEX ix_versions_lab_uploaded ON versions (lab_id, uploaded_at, seq)"
+    )
+    conn.exec_driver_sql(
+        "CREATE INDEX ix_versions_robot_uploaded ON versions (robot, uploaded_at, seq)"
+    )
+
+
+def _lab_and_robot_latest_v2(conn: Connection) -> None:
+    # A lab's (or robot's) latest versions, newest first, as one index range: the search
+    # planner drives a filtered search from it (schema 1 had to skip older versions).
+    for column in ("lab", "robot"):
+        key = "lab_id" if column == "lab" else "robot"
+        conn.exec_driver_sql(f"DROP INDEX IF EXISTS ix_versions_{column}_uploaded")
+        conn.exec_driver_sql(
+            f"CREATE INDEX IF NOT EXISTS ix_versions_{column}_latest ON versions "
+            f"({key}, is_latest, uploaded_at, seq)"
+        )
 
 
 MIGRATIONS: tuple[Migration, ...] = (
@@ -216,6 +249,11 @@ MIGRATIONS: tuple[Migration, ...] = (
         version=1,
         description="labs, tokens, objects, versions, files, terms, uploads",
         upgrade=_create_v1,
+    ),
+    Migration(
+        version=2,
+        description="lab and robot indexes over latest versions",
+        upgrade=_lab_and_robot_latest_v2,
     ),
 )
 SCHEMA_VERSION = MIGRATIONS[-1].version

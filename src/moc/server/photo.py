@@ -29,6 +29,7 @@ MAX_PHOTO_SIDE_PX = 4096
 _SIGNATURES = {b"\x89PNG\r\n\x1a\n": "png", b"\xff\xd8\xff": "jpeg"}
 # Commits on PostgreSQL may become visible slightly out of seq order: look back this far.
 _SEQ_SLACK = 512
+_BATCH = 1000
 
 
 def _declared_size(data: bytes) -> tuple[int, int] | None:
@@ -93,30 +94,39 @@ class PhotoIndex:
         self._lock = threading.Lock()
         self._seq = 0
         self._indexed: dict[str, int] = {}  # object id -> seq of the version indexed
+        self._seen: set[int] = set()  # versions looked at (indexed or not describable)
 
     def __len__(self) -> int:
         """Objects in the index."""
         return len(self._indexed)
 
     def refresh(self) -> int:
-        """Add versions committed since the last refresh; how many were added."""
+        """Add versions committed since the last refresh; how many were added.
+
+        One small query when nothing is new (seq and object id of the last few hundred
+        versions); only new versions' summaries are read.
+        """
         added = 0
         with self._lock:
             while True:
-                rows = self.catalog.latest_since(max(0, self._seq - _SEQ_SLACK))
-                fresh = [r for r in rows if self._indexed.get(r["object_id"], -1) < r["seq"]]
-                for row in fresh:
+                keys = self.catalog.latest_since(max(0, self._seq - _SEQ_SLACK), limit=_BATCH)
+                fresh = [seq for seq, _object in keys if seq not in self._seen]
+                for row in self.catalog.index_rows(fresh):
+                    self._seen.add(int(row["seq"]))
+                    object_id = row["object_id"]
+                    if self._indexed.get(object_id, -1) >= row["seq"]:
+                        continue
                     vectors = self._vectors(row)
-                    if row["object_id"] in self._indexed:
-                        self.detector.remove_object(row["object_id"])
-                        del self._indexed[row["object_id"]]
+                    if object_id in self._indexed:
+                        self.detector.remove_object(object_id)
+                        del self._indexed[object_id]
                     if vectors is not None:
-                        self.detector.add_vectors(row["object_id"], vectors)
-                        self._indexed[row["object_id"]] = int(row["seq"])
+                        self.detector.add_vectors(object_id, vectors)
+                        self._indexed[object_id] = int(row["seq"])
                         added += 1
-                if rows:
-                    self._seq = max(self._seq, max(int(r["seq"]) for r in rows))
-                if len(rows) < 1000 or not fresh:
+                if keys:
+                    self._seq = max(self._seq, keys[-1][0])
+                if len(keys) < _BATCH or not fresh:
                     return added
 
     def add_vectors(self, object_id: str, seq: int, vectors: NDArray[np.float32]) -> None:
@@ -126,6 +136,8 @@ class PhotoIndex:
                 self.detector.remove_object(object_id)
             self.detector.add_vectors(object_id, vectors)
             self._indexed[object_id] = seq
+            self._seen.add(seq)
+            self._seq = max(self._seq, seq)
 
     def _vectors(self, row: dict[str, Any]) -> NDArray[np.float32] | None:
         """Up to views_per_object detector vectors of one version (None: nothing to describe)."""
