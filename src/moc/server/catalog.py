@@ -89,6 +89,8 @@ class Catalog:
         self.engine = engine
         self.token_cache_s = token_cache_s
         self._tokens: dict[str, tuple[Lab, float]] = {}
+        self.stats_cache_s = 10.0
+        self._stats: tuple[dict[str, Any], float] | None = None
 
     def migrate(self) -> int:
         """Create or upgrade the schema; the version found before."""
@@ -228,6 +230,7 @@ class Catalog:
                     seq = self._commit(conn, lab, info, listed, size, now)
                     if upload_id is not None:
                         conn.execute(delete(uploads).where(uploads.c.id == upload_id))
+                self._stats = None
                 break
             except IntegrityError:
                 # Two commits raced for the same object version or model id: look again.
@@ -644,7 +647,19 @@ class Catalog:
             return [dict(r) for r in rows]
 
     def stats(self) -> dict[str, Any]:
-        """Objects, versions, labs that uploaded, robot and human time contributed, bytes stored."""
+        """Objects, versions, labs that uploaded, robot and human time contributed, bytes stored.
+
+        Sums over every version, so the answer is kept for stats_cache_s seconds (every
+        website list page shows it); this process's own commits and deletes refresh it.
+        """
+        cached = self._stats
+        if cached is not None and cached[1] > time.monotonic():
+            return dict(cached[0])
+        fresh = self._compute_stats()
+        self._stats = (fresh, time.monotonic() + self.stats_cache_s)
+        return dict(fresh)
+
+    def _compute_stats(self) -> dict[str, Any]:
         live = versions.c.deleted_at.is_(None)
         with self.engine.connect() as conn:
             row = conn.execute(
@@ -714,4 +729,5 @@ class Catalog:
                 conn.execute(
                     update(objects).where(objects.c.id == row.object_id).values(latest_seq=latest)
                 )
+        self._stats = None
         return {"model_id": model_id, "deleted": True}
