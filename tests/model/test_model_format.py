@@ -722,3 +722,19 @@ def test_invalid_rotational_symmetry_is_named(written: Path, bad: object) -> Non
 def test_registration_crop_rejects_invalid_symmetry(full_model: ObjectModel, bad: Any) -> None:
     with pytest.raises(ModelFormatError, match=r"RegistrationCrop\.rotational_symmetry must be 1"):
         replace(full_model.registration[0], rotational_symmetry=bad)
+
+
+def test_a_model_is_read_from_its_files_bytes_with_the_same_checks(
+    full_model: ObjectModel,
+) -> None:
+    files = model_io.encode_model(full_model)
+    assert model_io.read_model_files(files) == full_model
+    with pytest.raises(ModelFormatError, match="escapes the model folder"):
+        model_io.read_model_files({**files, "../x": b""})
+    broken = {k: v for k, v in files.items() if k != "crops/001.png"}
+    with pytest.raises(
+        ModelFormatError, match="crops/001.png: listed in the model.yaml file index"
+    ):
+        model_io.read_model_files(broken)
+    with pytest.raises(ModelFormatError, match="model.yaml: required file is missing in the files"):
+        model_io.read_model_files({"crops/000.png": files["crops/000.png"]})

@@ -1,6 +1,12 @@
 """The on-disk object-model format (v1): dataclasses, atomic writing, validating reading."""
 
-from moc.model.io import format_summary, read_model, validate_model, write_model
+from moc.model.io import (
+    format_summary,
+    read_model,
+    read_model_files,
+    validate_model,
+    write_model,
+)
 from moc.model.schema import (
     CONTINUOUS_SYMMETRY,
     FORMAT_VERSION,
@@ -49,6 +55,7 @@ __all__ = [
     "format_summary",
     "new_model_id",
     "read_model",
+    "read_model_files",
     "validate_model",
     "write_model",
 ]

@@ -8,6 +8,7 @@ import os
 import shutil
 import sys
 import uuid
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -688,10 +689,18 @@ def _load(folder: Path | str) -> _Loaded:
     root = Path(folder)
     if not root.is_dir():
         raise ModelFormatError(f"{root}: not a model folder (no such directory)")
-    on_disk = mf.list_folder(root)
+    return _load_files(dict(mf.list_folder(root)), where=str(root))
+
+
+def _bytes_of(source: Path | bytes) -> bytes:
+    return source if isinstance(source, bytes) else source.read_bytes()
+
+
+def _load_files(on_disk: dict[str, Path | bytes], *, where: str) -> _Loaded:
+    """A model from its files (relative path -> file or its bytes), checked like a folder."""
     if MODEL_YAML not in on_disk:
-        raise ModelFormatError(f"{MODEL_YAML}: required file is missing in {root}")
-    top_bytes = on_disk.pop(MODEL_YAML).read_bytes()
+        raise ModelFormatError(f"{MODEL_YAML}: required file is missing in {where}")
+    top_bytes = _bytes_of(on_disk.pop(MODEL_YAML))
     top = load_yaml(MODEL_YAML, top_bytes)
     version = _parse_version(top)
     index = _parse_index(top)
@@ -710,7 +719,7 @@ def _load(folder: Path | str) -> _Loaded:
         )
     contents: dict[str, bytes] = {}
     for rel in sorted(index):
-        data = on_disk[rel].read_bytes()
+        data = _bytes_of(on_disk[rel])
         digest, size = index[rel]
         if len(data) != size:
             raise ModelFormatError(
@@ -751,6 +760,16 @@ def _load(folder: Path | str) -> _Loaded:
 def read_model(folder: Path | str) -> ObjectModel:
     """Read and fully validate a model folder; any problem is a ModelFormatError naming it."""
     return _load(folder).model
+
+
+def read_model_files(files: Mapping[str, bytes], *, where: str = "the files") -> ObjectModel:
+    """Read and fully validate a model given as its files' bytes (relative path -> bytes).
+
+    The same checks as read_model, without a folder: a server validates an upload this way.
+    """
+    for rel in files:
+        mf.check_relative_path(rel, where)
+    return _load_files(dict(files), where=where).model
 
 
 def validate_model(folder: Path | str) -> ModelSummary:

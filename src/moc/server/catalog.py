@@ -29,7 +29,7 @@ LAB_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 TOKEN_PREFIX = "moc_"
 MAX_PAGE = 200
 MAX_QUERY_WORDS = 16
-PLAN_CAP = 2000  # rows counted per candidate index when planning a search
+PLAN_CAP = 20_000  # rows counted per candidate index when planning a search
 SORTABLE_FILTERS = ("lab", "robot", "scan_kind", "has_experiences", "since", "until")
 
 

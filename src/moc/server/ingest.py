@@ -9,21 +9,17 @@ read with the model format's own validating reader, so the server accepts exactl
 from __future__ import annotations
 
 import io
-import os
 import re
-import shutil
 import tarfile
-import tempfile
 import unicodedata
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 from moc.errors import MocError, ModelFormatError
-from moc.model import ObjectModel, read_model
+from moc.model import ObjectModel, read_model_files
 from moc.model.files import check_relative_path
 from moc.server.blobs import BlobStore, StorageError, check_digest
 
@@ -263,26 +259,6 @@ def _check_texts(name: str, robot: str, site: str, description: str, tags: tuple
             )
 
 
-@contextmanager
-def staged_folder(blobs: BlobStore, manifest: tuple[FileEntry, ...]) -> Iterator[Path]:
-    """A temporary model folder holding the manifest's blobs (hard links where possible)."""
-    staging = blobs.root / "staging"
-    staging.mkdir(exist_ok=True)
-    root = Path(tempfile.mkdtemp(prefix="model-", dir=staging))
-    try:
-        for entry in manifest:
-            target = root / entry.path
-            target.parent.mkdir(parents=True, exist_ok=True)
-            source = blobs.path(entry.sha256)
-            try:
-                os.link(source, target)
-            except OSError:
-                shutil.copyfile(source, target)
-        yield root
-    finally:
-        shutil.rmtree(root, ignore_errors=True)
-
-
 def validate_upload(
     blobs: BlobStore, manifest: tuple[FileEntry, ...], *, model_id: str | None = None
 ) -> VersionInfo:
@@ -298,14 +274,12 @@ def validate_upload(
         size = blobs.size(entry.sha256)
         if size != entry.size_bytes:
             raise RequestError(f"{entry.path}: announced {entry.size_bytes} bytes, stored {size}")
-    with staged_folder(blobs, manifest) as folder:
-        try:
-            model = read_model(folder)
-            top = (folder / MODEL_YAML).read_bytes()
-        except ModelFormatError as exc:
-            raise RequestError(
-                f"invalid model: {exc}".replace(str(folder), "<upload>"), status=422
-            ) from None
+    files = {entry.path: blobs.read(entry.sha256) for entry in manifest}
+    try:
+        model = read_model_files(files, where="the upload")
+    except ModelFormatError as exc:
+        raise RequestError(f"invalid model: {exc}", status=422) from None
+    top = files[MODEL_YAML]
     version = _format_version(top)
     info = describe_model(model, version, [e.path for e in manifest])
     if model_id is not None and info.model_id != model_id:
