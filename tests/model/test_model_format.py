@@ -736,5 +736,7 @@ def test_a_model_is_read_from_its_files_bytes_with_the_same_checks(
         ModelFormatError, match=r"crops/001\.png: listed in the model\.yaml file index"
     ):
         model_io.read_model_files(broken)
-    with pytest.raises(ModelFormatError, match=r"model\.yaml: required file is missing in the files"):
+    with pytest.raises(
+        ModelFormatError, match=r"model\.yaml: required file is missing in the files"
+    ):
         model_io.read_model_files({"crops/000.png": files["crops/000.png"]})
