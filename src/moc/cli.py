@@ -382,6 +382,27 @@ def _token_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _revoke_args(parser: argparse.ArgumentParser) -> None:
+    _server_args(parser)
+    parser.add_argument("--lab", required=True, help="lab whose tokens stop working")
+
+
+def _revoke_run(args: argparse.Namespace) -> int:
+    from moc.server.catalog import Catalog
+    from moc.server.db import make_engine
+
+    settings = _server_settings(args)
+    catalog = Catalog(make_engine(settings.resolved_database_url))
+    catalog.migrate()
+    revoked = catalog.revoke_tokens(args.lab)
+    print(
+        f"moc token revoke: {revoked} token(s) of lab {args.lab} revoked; running servers "
+        "refuse them within 5 s",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def _remote_args(parser: argparse.ArgumentParser, *, token: bool) -> None:
     """--server (and --token): which object database, as whom (env MOC_SERVER, MOC_TOKEN)."""
     parser.add_argument(
@@ -602,6 +623,13 @@ COMMANDS: tuple[Command, ...] = (
         example="moc token create --lab brown-h2r --data moc-data",
         add_arguments=_token_args,
         run=_token_run,
+    ),
+    Command(
+        words=("token", "revoke"),
+        help="revoke every API token of a lab (its writes are refused from then on)",
+        example="moc token revoke --lab brown-h2r --data moc-data",
+        add_arguments=_revoke_args,
+        run=_revoke_run,
     ),
     Command(
         words=("push",),

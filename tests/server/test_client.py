@@ -158,3 +158,28 @@ def test_cli_token_push_search_pull(
     assert "no token: pass --token" in capsys.readouterr().err
     assert main(["search", "x", "--server", "ftp://nowhere"]) == 2
     assert "server URL must be http" in capsys.readouterr().err
+
+
+def test_a_revoked_lab_can_no_longer_push(
+    server: ServerProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    token = server_token(server, "lab-gone")
+    with Client(server.url, token=token) as client:
+        client.push(write_model(example_model(40), tmp_path / "a"))
+    revoke = ["token", "revoke", "--lab", "lab-gone", "--data", str(server.data_dir)]
+    assert (
+        main([*revoke, *(["--database", server.database_url] if server.database_url else [])]) == 0
+    )
+    assert "1 token(s) of lab lab-gone revoked" in capsys.readouterr().err
+    later = write_model(example_model(41), tmp_path / "b")
+    deadline = time.monotonic() + 15.0  # the server remembers a token for 5 s
+    while True:
+        with Client(server.url, token=token, retry=FAST_RETRY) as client:
+            try:
+                client.push(later)
+            except ServerError as exc:
+                assert exc.status == 401 and "revoked" in str(exc)
+                break
+        assert time.monotonic() < deadline, "a revoked token still writes after 15 s"
+        time.sleep(1.0)
+    assert main(["token", "revoke", "--lab", "nobody", "--data", str(server.data_dir)]) == 2
