@@ -23,6 +23,7 @@ from fastapi.testclient import TestClient
 from moc.model import ObjectModel
 from moc.server.app import ServerSettings, create_app
 from moc.server.examples import model_files
+from moc.server.local import free_port
 
 POSTGRES_URL = os.environ.get("MOC_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test")
 BACKENDS = ("sqlite", "postgresql")
@@ -147,16 +148,6 @@ def reindexed(files: dict[str, bytes], **changes: bytes) -> dict[str, bytes]:
     if "model.yaml" not in changes:
         out["model.yaml"] = yaml.safe_dump(top, sort_keys=False).encode()
     return out
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 class ServerProcess:

@@ -14,7 +14,8 @@ from moc.client import Client, OfflineQueue, RetryPolicy, ServerError, ServerUna
 from moc.model import read_model, write_model
 from moc.perception.detector import Detector
 from moc.server.examples import example_model, object_view
-from tests.server.conftest import ServerProcess, free_port, server_token
+from moc.server.local import free_port
+from tests.server.conftest import ServerProcess, server_token
 
 FAST_RETRY = RetryPolicy(attempts=3, backoff_s=0.05, max_backoff_s=0.1)
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import urllib.request
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import pytest
 
 from moc.cli import main
 from moc.model import read_model
-from moc.server.local import stop_local_server
+from moc.server.local import free_port, stop_local_server
 
 SCAN_KEYS = {
     "model",
@@ -129,7 +128,7 @@ def test_demo_prints_the_image_and_the_model_summary(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     monkeypatch.setenv("MOC_CACHE_DIR", str(cache_env))
-    port = _free_port()
+    port = free_port()
     try:
         assert main(["demo", "--out", str(tmp_path), "--port", str(port)]) == 0
         out = capsys.readouterr().out
@@ -151,13 +150,6 @@ def test_demo_prints_the_image_and_the_model_summary(
         assert shared["server_url"] == f"http://127.0.0.1:{port}/"
     finally:
         assert stop_local_server(tmp_path / "server")
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 @pytest.mark.slow

@@ -45,6 +45,11 @@ def _now() -> datetime:
     return datetime.now(UTC)
 
 
+def _iso(when: datetime) -> str:
+    """A UTC time as records show it: ISO-8601 with a Z suffix."""
+    return when.isoformat().replace("+00:00", "Z")
+
+
 def _token_digest(token: str) -> str:
     return hashlib.sha256(token.encode("utf-8")).hexdigest()
 
@@ -383,8 +388,8 @@ class Catalog:
     @staticmethod
     def _record(row: RowMapping) -> dict[str, Any]:
         out = dict(row)
-        out["created_at"] = out["created_at"].isoformat().replace("+00:00", "Z")
-        out["uploaded_at"] = out["uploaded_at"].isoformat().replace("+00:00", "Z")
+        out["created_at"] = _iso(out["created_at"])
+        out["uploaded_at"] = _iso(out["uploaded_at"])
         out["has_experiences"] = out["grasp_attempts"] > 0
         return out
 
@@ -431,8 +436,8 @@ class Catalog:
         return [
             {
                 **dict(r),
-                "uploaded_at": r["uploaded_at"].isoformat().replace("+00:00", "Z"),
-                "created_at": r["created_at"].isoformat().replace("+00:00", "Z"),
+                "uploaded_at": _iso(r["uploaded_at"]),
+                "created_at": _iso(r["created_at"]),
             }
             for r in rows
         ]

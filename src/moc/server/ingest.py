@@ -270,11 +270,11 @@ def validate_upload(
             + ("…" if len(missing) > 5 else ""),
             status=409,
         )
+    files = {entry.path: blobs.read(entry.sha256) for entry in manifest}
     for entry in manifest:
-        size = blobs.size(entry.sha256)
+        size = len(files[entry.path])
         if size != entry.size_bytes:
             raise RequestError(f"{entry.path}: announced {entry.size_bytes} bytes, stored {size}")
-    files = {entry.path: blobs.read(entry.sha256) for entry in manifest}
     try:
         model = read_model_files(files, where="the upload")
     except ModelFormatError as exc:

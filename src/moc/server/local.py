@@ -63,7 +63,8 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port: int = sock.getsockname()[1]
@@ -89,7 +90,7 @@ def ensure_local_server(
             url, pid = "", 0
         if pid and _alive(pid) and _healthy(url):
             return LocalServer(url=url, pid=pid, log=log, started=False)
-    chosen = port if _port_free(port) else _free_port()
+    chosen = port if _port_free(port) else free_port()
     url = f"http://127.0.0.1:{chosen}"
     with log.open("ab") as out:
         process = subprocess.Popen(

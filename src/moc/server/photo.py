@@ -148,7 +148,8 @@ class PhotoIndex:
                 entry = self.catalog.file_of(row["model_id"], cached["vectors"])
                 array = np.load(io.BytesIO(self.blobs.read(entry["sha256"])), allow_pickle=False)
                 if array.ndim == 2 and array.shape[1] == self.detector.dim and len(array):
-                    return self._spread(array.astype(np.float32))
+                    spread: NDArray[np.float32] = array[self._picks(len(array))].astype(np.float32)
+                    return spread
             version = self.catalog.get_version(row["model_id"])
             crops = [
                 f
@@ -156,7 +157,7 @@ class PhotoIndex:
                 if f["path"].startswith("crops/") and f["path"].endswith(".png")
             ]
             described = []
-            for entry in self._spread_list(crops):
+            for entry in (crops[i] for i in self._picks(len(crops))):
                 bgr = cv2.imdecode(
                     np.frombuffer(self.blobs.read(entry["sha256"]), np.uint8), cv2.IMREAD_COLOR
                 )
@@ -167,18 +168,11 @@ class PhotoIndex:
         except (RequestError, StorageError, ConfigError, ValueError, OSError):
             return None  # a model without usable views is not photo-searchable
 
-    def _spread(self, rows: NDArray[np.float32]) -> NDArray[np.float32]:
-        if len(rows) <= self.views_per_object:
-            return rows
-        picks = np.linspace(0, len(rows), self.views_per_object, endpoint=False).astype(int)
-        spread: NDArray[np.float32] = rows[picks]
-        return spread
-
-    def _spread_list(self, items: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        if len(items) <= self.views_per_object:
-            return items
-        picks = np.linspace(0, len(items), self.views_per_object, endpoint=False).astype(int)
-        return [items[i] for i in picks]
+    def _picks(self, count: int) -> NDArray[np.int64]:
+        """Indices of up to views_per_object evenly spaced items of count (all when fewer)."""
+        if count <= self.views_per_object:
+            return np.arange(count)
+        return np.linspace(0, count, self.views_per_object, endpoint=False).astype(np.int64)
 
     def query(self, rgb: NDArray[np.uint8], *, top: int = 10) -> list[dict[str, Any]]:
         """Objects ranked for a photo: [{object_id, score, similarity}] best first."""
