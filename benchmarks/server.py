@@ -13,10 +13,12 @@
    uvicorn server (a subprocess on a free localhost port, one request at a time over a
    kept-alive connection) and through Catalog.search in this process.
 2. Ingest: a uvicorn server on the embedded SQLite default (and on PostgreSQL), N client
-   threads each pushing a few small example models (example_model, views 2-4, with their
-   detector cache) with moc.client.Client.push; afterwards every model is fetched (GET
-   /api/v1/models/{id}) and every file downloaded and hashed against the pushed bytes.
-   Baseline: one client pushing alone.
+   threads (spread over --client-processes processes, as robots are separate machines; all
+   on this box's cores with the server) each pushing a few small example models
+   (example_model, views 2-4, with their detector cache) with moc.client.Client.push;
+   afterwards every model is fetched (GET /api/v1/models/{id}) and every file downloaded
+   and hashed against the pushed bytes. Baselines: one client pushing alone, and the same
+   N clients all in one process.
 3. Photo search: example objects indexed (10^3: real example models pushed and indexed by
    the server's PhotoIndex; 10^4: detector vectors of the same example views computed here
    and loaded with PhotoIndex.add_vectors over synthetic catalog rows), queried over HTTP
@@ -1191,23 +1193,22 @@ def archive_pusher(
 Pusher = Callable[[str, str], tuple[Callable[[Path], dict[str, Any]], Callable[[], None], str]]
 
 
-def concurrent_push(
-    server: Server,
-    models: list[tuple[Path, str, dict[str, str]]],
+def _client_process(
+    url: str,
+    shares: list[tuple[int, list[tuple[Path, str, dict[str, str]]]]],
     tokens: list[str],
-    clients: int,
     make_pusher: Pusher,
-) -> dict[str, Any]:
-    """clients threads, each pushing its share of models; rate, latency, errors, CPU."""
-    per_client = math.ceil(len(models) / clients)
+    start: Any,
+    out: Any,
+) -> None:
+    """One client process: a thread per client in shares, pushing its models after start."""
     results: list[dict[str, Any]] = []
     lock = threading.Lock()
-    barrier = threading.Barrier(clients + 1)
+    ready = threading.Barrier(len(shares) + 1)
 
-    def client_thread(index: int) -> None:
-        mine = models[index * per_client : (index + 1) * per_client]
-        push, close, _ = make_pusher(server.url, tokens[index % len(tokens)])
-        barrier.wait()
+    def client_thread(index: int, mine: list[tuple[Path, str, dict[str, str]]]) -> None:
+        push, close, _ = make_pusher(url, tokens[index % len(tokens)])
+        ready.wait()
         for folder, model_id, _d in mine:
             t0 = time.perf_counter()
             error = ""
@@ -1221,23 +1222,62 @@ def concurrent_push(
                 )
         close()
 
-    threads = [
-        threading.Thread(target=client_thread, args=(i,), daemon=True) for i in range(clients)
-    ]
+    threads = [threading.Thread(target=client_thread, args=share, daemon=True) for share in shares]
     for thread in threads:
         thread.start()
-    server_cpu0 = process_cpu_s(server.process.pid)
+    start.wait()
     own0 = os.times()
-    barrier.wait()
-    t = time.perf_counter()
+    ready.wait()
     for thread in threads:
         thread.join()
-    wall_s = time.perf_counter() - t
     own1 = os.times()
+    out.put((results, (own1.user + own1.system) - (own0.user + own0.system)))
+
+
+def concurrent_push(
+    server: Server,
+    models: list[tuple[Path, str, dict[str, str]]],
+    tokens: list[str],
+    clients: int,
+    make_pusher: Pusher,
+    processes: int,
+) -> dict[str, Any]:
+    """clients concurrent clients (threads spread over processes), each pushing its share of
+    models; rate, latency, errors, CPU.
+
+    Robots are separate machines: one Python process with hundreds of client threads would
+    measure its own GIL more than the server, so the clients run in several processes (on
+    the same cores as the server, which makes the figure conservative).
+    """
+    per_client = math.ceil(len(models) / clients)
+    shares = [(i, models[i * per_client : (i + 1) * per_client]) for i in range(clients)]
+    processes = max(1, min(processes, clients))
+    ctx = mp.get_context("fork")  # the children inherit the models and the pusher as they are
+    start = ctx.Barrier(processes + 1)
+    out = ctx.Queue()
+    workers = [
+        ctx.Process(
+            target=_client_process,
+            args=(server.url, shares[k::processes], tokens, make_pusher, start, out),
+            daemon=True,
+        )
+        for k in range(processes)
+    ]
+    for worker in workers:
+        worker.start()
+    server_cpu0 = process_cpu_s(server.process.pid)
+    start.wait()
+    t = time.perf_counter()
+    parts = [out.get() for _ in workers]
+    wall_s = time.perf_counter() - t
+    for worker in workers:
+        worker.join()
     server_cpu = process_cpu_s(server.process.pid) - server_cpu0
+    results = [r for part, _cpu in parts for r in part]
     errors = [r["error"] for r in results if r["error"]]
     return {
         "clients": clients,
+        "client_processes": processes,
         "models": len(models),
         "wall_s": round(wall_s, 2),
         "models_per_s": round(len(models) / wall_s, 1),
@@ -1247,7 +1287,7 @@ def concurrent_push(
         "failed_ids": sorted(r["model_id"] for r in results if r["error"]),
         "server_cpu_s": round(server_cpu, 1),
         "server_cpu_cores": round(server_cpu / wall_s, 2),
-        "clients_cpu_s": round((own1.user + own1.system) - (own0.user + own0.system), 1),
+        "clients_cpu_s": round(sum(cpu for _part, cpu in parts), 1),
         "load_average_after": load_average(),
     }
 
@@ -1273,17 +1313,19 @@ def run_ingest(args: argparse.Namespace, backend: str, work: Path, workers: int)
     catalog.engine.dispose()
     clients, per_client, alone_n = args.clients, args.models_per_client, args.baseline_models
     archive_n = clients if args.archive_diagnostic else 0
+    single_n = clients * per_client if args.client_processes > 1 else 0
     t = time.perf_counter()
     models = make_ingest_models(
         args.seed,
-        clients * per_client + alone_n + archive_n,
+        clients * per_client + alone_n + archive_n + single_n,
         work / f"ingest-{backend}-{workers}" / "models",
     )
     generate_s = time.perf_counter() - t
     log(f"ingest/{backend}: {len(models)} example models written in {generate_s:.0f} s")
     baseline_models = models[:alone_n]
     archive_models = models[alone_n : alone_n + archive_n]
-    models = models[alone_n + archive_n :]
+    single_models = models[alone_n + archive_n : alone_n + archive_n + single_n]
+    models = models[alone_n + archive_n + single_n :]
     load_before = load_average()
     with served(data_dir, database_url, workers=workers) as server:
         # Baseline: one client alone, one model after another.
@@ -1294,14 +1336,25 @@ def run_ingest(args: argparse.Namespace, backend: str, work: Path, workers: int)
         close()
         baseline_s = time.perf_counter() - t
         log(f"ingest/{backend}: 1 client: {alone_n / baseline_s:.1f} models/s")
-        main = concurrent_push(server, models, tokens, clients, pusher)
+        single: dict[str, Any] | None = None
+        if single_models:
+            # The same load from one client process (as this benchmark measured it before),
+            # first: the headline run below then meets the larger database.
+            single = concurrent_push(server, single_models, tokens, clients, pusher, 1)
+            single["verify"] = verify_models(
+                server.url, single_models, set(single.pop("failed_ids"))
+            )
+            log(f"ingest/{backend}: clients in one process: {single['models_per_s']}/s")
+        main = concurrent_push(server, models, tokens, clients, pusher, args.client_processes)
         log(
             f"ingest/{backend}: {len(models)} models by {clients} clients: {main['models_per_s']}/s"
         )
         verified = verify_models(server.url, models + baseline_models, set(main.pop("failed_ids")))
         archive: dict[str, Any] | None = None
         if archive_models:
-            archive = concurrent_push(server, archive_models, tokens, clients, archive_pusher)
+            archive = concurrent_push(
+                server, archive_models, tokens, clients, archive_pusher, args.client_processes
+            )
             archive["uploader"] = "POST /api/v1/models (one .tar per model)"
             archive["verify"] = verify_models(
                 server.url, archive_models, set(archive.pop("failed_ids"))
@@ -1333,6 +1386,7 @@ def run_ingest(args: argparse.Namespace, backend: str, work: Path, workers: int)
         },
         "verify": verified,
         "archive_diagnostic": archive,
+        "clients_in_one_process": single,
         "server_stats": stats,
     }
 
@@ -1597,6 +1651,14 @@ def print_tables(result: dict[str, Any]) -> None:
                 f"{run['baseline_one_client']['models_per_s']:>9.1f} {v['lost_models']:>5} "
                 f"{v['corrupted_models']:>8} {run['push_errors']:>7}"
             )
+            one = run.get("clients_in_one_process")
+            if one:
+                vo = one["verify"]
+                print(
+                    f"{'  (1 proc)':>10} {'':>8} {one['clients']:>8} {one['models']:>7} "
+                    f"{one['models_per_s']:>9.1f} {'':>9} {vo['lost_models']:>5} "
+                    f"{vo['corrupted_models']:>8} {one['push_errors']:>7}"
+                )
             arc = run.get("archive_diagnostic")
             if arc:
                 va = arc["verify"]
@@ -1645,6 +1707,12 @@ def make_summary(result: dict[str, Any]) -> dict[str, Any]:
         summary[f"lost_models{suffix}"] = run["verify"]["lost_models"]
         summary[f"corrupted_models{suffix}"] = run["verify"]["corrupted_models"]
         summary[f"push_errors{suffix}"] = run["push_errors"]
+        summary[f"client_processes{suffix}"] = run["client_processes"]
+        if run.get("clients_in_one_process"):
+            one = run["clients_in_one_process"]
+            summary[f"ingest_models_per_s_clients_in_one_process{suffix}"] = one["models_per_s"]
+            summary[f"lost_models{suffix}"] += one["verify"]["lost_models"]
+            summary[f"corrupted_models{suffix}"] += one["verify"]["corrupted_models"]
         summary[f"ingest_one_client_models_per_s{suffix}"] = run["baseline_one_client"][
             "models_per_s"
         ]
@@ -1690,6 +1758,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--queries", type=int, default=300, help="searches per size")
     parser.add_argument("--clients", type=int, default=300)
     parser.add_argument("--models-per-client", type=int, default=3)
+    parser.add_argument(
+        "--client-processes",
+        type=int,
+        default=4,
+        help="processes the client threads are spread over (1: all in this one)",
+    )
     parser.add_argument(
         "--baseline-models", type=int, default=30, help="pushed by one client alone"
     )

@@ -244,20 +244,57 @@ class Client:
             if e["size_bytes"] <= BUNDLE_FILE_BYTES and not e.get("received_bytes")
         ]
         large = [e for e in missing if e not in small]
-        for bundle in _bundles(small, self.chunk_bytes):
-            self._send_bundle(upload_id, root, bundle)
-            done += sum(e["size_bytes"] for e in bundle)
-            self._report("upload", done, total)
         for entry in large:
             self._send_file(upload_id, root / entry["path"], entry)
             done += entry["size_bytes"]
             self._report("upload", done, total)
-        committed: dict[str, Any] = self.request(
-            "POST", f"/api/v1/uploads/{upload_id}/commit"
-        ).json()
-        return committed
+        bundles = list(_bundles(small, self.chunk_bytes))
+        for k, bundle in enumerate(bundles):
+            # The last bundle also commits: a small model is then two requests in all.
+            last = k == len(bundles) - 1
+            answer = self._send_bundle(
+                upload_id, root, bundle, commit_as=(summary.id, manifest) if last else None
+            )
+            done += sum(e["size_bytes"] for e in bundle)
+            self._report("upload", done, total)
+            if last:
+                return answer
+        return self._commit(upload_id, summary.id, manifest)
 
-    def _send_bundle(self, upload_id: str, root: Path, entries: list[dict[str, Any]]) -> None:
+    def _commit(
+        self, upload_id: str, model_id: str, manifest: list[dict[str, Any]]
+    ) -> dict[str, Any]:
+        try:
+            record: dict[str, Any] = self.request(
+                "POST", f"/api/v1/uploads/{upload_id}/commit"
+            ).json()
+        except ServerError as exc:
+            return self._committed_after(exc, model_id, manifest)
+        return record
+
+    def _committed_after(
+        self, exc: ServerError, model_id: str, manifest: list[dict[str, Any]]
+    ) -> dict[str, Any]:
+        """The record of a commit whose answer was lost (a retry found no upload): or raise exc."""
+        if exc.status != 404:
+            raise exc
+        again = self.request(
+            "POST", "/api/v1/uploads", json_body={"model_id": model_id, "files": manifest}
+        ).json()
+        if again["state"] != "committed":
+            raise exc
+        record: dict[str, Any] = again["model"]
+        return record
+
+    def _send_bundle(
+        self,
+        upload_id: str,
+        root: Path,
+        entries: list[dict[str, Any]],
+        *,
+        commit_as: tuple[str, list[dict[str, Any]]] | None = None,
+    ) -> dict[str, Any]:
+        """Send entries as one tar; with commit_as (model id, manifest) also commit the upload."""
         buffer = io.BytesIO()
         with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
             for entry in entries:
@@ -265,12 +302,19 @@ class Client:
                 info.size = int(entry["size_bytes"])
                 with (root / entry["path"]).open("rb") as handle:
                     tar.addfile(info, handle)
-        self.request(
-            "POST",
-            f"/api/v1/uploads/{upload_id}/bundle",
-            body=buffer.getvalue(),
-            headers={"Content-Type": "application/x-tar"},
-        )
+        try:
+            answer: dict[str, Any] = self.request(
+                "POST",
+                f"/api/v1/uploads/{upload_id}/bundle",
+                body=buffer.getvalue(),
+                query={"commit": "true"} if commit_as else None,
+                headers={"Content-Type": "application/x-tar"},
+            ).json()
+        except ServerError as exc:
+            if commit_as is None:
+                raise
+            return self._committed_after(exc, *commit_as)
+        return answer
 
     def _send_file(self, upload_id: str, path: Path, entry: Mapping[str, Any]) -> None:
         url = f"/api/v1/uploads/{upload_id}/blobs/{entry['sha256']}"

@@ -75,6 +75,60 @@ def test_upload_file_by_file_then_download_every_file_and_the_archive(api: TestC
     assert unpacked == files
 
 
+def _bundle(files: dict[str, bytes]) -> bytes:
+    """An upload bundle: an uncompressed tar whose members are named by their sha256."""
+    return tar_of({hashlib.sha256(b).hexdigest(): b for b in files.values()}, gz=False)
+
+
+def test_bundles_then_a_last_bundle_that_commits(api: TestClient) -> None:
+    token = token_for(api, "lab-a")
+    model = example_model(5, name="green bowl", attempts=2)
+    files = model_files(model)
+    opened = _open(api, token, files)
+    url = f"/api/v1/uploads/{opened['upload_id']}/bundle"
+    paths = sorted(files)
+    first = api.post(url, content=_bundle({p: files[p] for p in paths[:6]}), headers=auth(token))
+    assert first.status_code == 201, first.text
+    assert sorted(first.json()["stored"]) == sorted(
+        hashlib.sha256(files[p]).hexdigest() for p in paths[:6]
+    )
+    assert api.get(f"/api/v1/models/{model.metadata.id}").status_code == 404
+    stray = api.post(url, content=_bundle({"x": b"not a file of this upload"}), headers=auth(token))
+    assert stray.status_code == 404 and "not the sha256 of a file" in stray.json()["detail"]
+    early = api.post(
+        url,
+        params={"commit": "true"},
+        content=_bundle({p: files[p] for p in paths[6:-1]}),
+        headers=auth(token),
+    )
+    assert early.status_code == 409 and "not uploaded yet" in early.json()["detail"]
+    assert api.get(f"/api/v1/models/{model.metadata.id}").status_code == 404
+    last = api.post(
+        url,
+        params={"commit": "true"},
+        content=_bundle({paths[-1]: files[paths[-1]]}),
+        headers=auth(token),
+    )
+    assert last.status_code == 201, last.text
+    record = last.json()
+    assert record.pop("stored") == [hashlib.sha256(files[paths[-1]]).hexdigest()]
+    assert record == api.get(f"/api/v1/models/{model.metadata.id}").json()
+
+
+def test_the_commit_answer_is_the_stored_record(api: TestClient) -> None:
+    """The record a commit answers with (built without reading it back, for a new object)
+    is exactly what GET returns, for a first version and for a re-scan."""
+    token = token_for(api, "lab-a")
+    first = example_model(6, name="Red Mug", tags=("kitchen", "ycb"), attempts=5)
+    record = upload(api, token, first)
+    assert record == api.get(f"/api/v1/models/{first.metadata.id}").json()
+    assert [f["path"] for f in record["files"]] == sorted(model_files(first))
+    second = example_model(6, name="red mug", supersedes=first.metadata.id)
+    again = upload(api, token, second)
+    assert again == api.get(f"/api/v1/models/{second.metadata.id}").json()
+    assert again["version"] == 2
+
+
 def test_archive_upload_in_a_top_folder(api: TestClient) -> None:
     token = token_for(api, "lab-a")
     model = example_model(2)

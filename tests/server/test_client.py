@@ -10,7 +10,14 @@ import cv2
 import pytest
 
 from moc.cli import main
-from moc.client import Client, OfflineQueue, RetryPolicy, ServerError, ServerUnavailableError
+from moc.client import (
+    Client,
+    OfflineQueue,
+    RetryPolicy,
+    ServerError,
+    ServerUnavailableError,
+    folder_manifest,
+)
 from moc.model import read_model, write_model
 from moc.perception.detector import Detector
 from moc.server.examples import example_model, object_view
@@ -41,6 +48,36 @@ def test_push_pull_search_round_trip(server: ServerProcess, tmp_path: Path) -> N
         with pytest.raises(Exception, match="already exists"):
             client.pull(model.metadata.id, tmp_path / "pulled")
         assert client.stats()["objects"] == 1
+
+
+def test_a_commit_whose_answer_was_lost_is_recovered(server: ServerProcess, tmp_path: Path) -> None:
+    """A retried commit finds its upload gone (the first try committed it): the client asks
+    the server again and returns the stored record instead of failing the push."""
+    token = server_token(server, "lab-a")
+    model = example_model(2, name="lost answer")
+    folder = write_model(model, tmp_path / "model")
+    manifest = folder_manifest(folder)
+    with Client(server.url, token=token, retry=FAST_RETRY) as client:
+        opened = client.request(
+            "POST", "/api/v1/uploads", json_body={"model_id": model.metadata.id, "files": manifest}
+        ).json()
+        for entry in opened["missing"]:
+            client.request(
+                "PUT",
+                f"/api/v1/uploads/{opened['upload_id']}/blobs/{entry['sha256']}",
+                body=(folder / entry["path"]).read_bytes(),
+            )
+        committed = client.request("POST", f"/api/v1/uploads/{opened['upload_id']}/commit").json()
+        # The same commit again, as a retry after a lost answer would send it.
+        with pytest.raises(ServerError) as refused:
+            client.request("POST", f"/api/v1/uploads/{opened['upload_id']}/commit")
+        assert refused.value.status == 404
+        assert client._commit(opened["upload_id"], model.metadata.id, manifest) == committed
+        # An upload that is gone for another reason (never committed) is still an error.
+        other = example_model(3, name="never committed")
+        other_folder = write_model(other, tmp_path / "other")
+        with pytest.raises(ServerError, match="no upload"):
+            client._commit("0" * 32, other.metadata.id, folder_manifest(other_folder))
 
 
 def test_a_refusal_is_not_retried_and_names_the_problem(

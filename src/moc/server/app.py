@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import text
 from starlette.concurrency import run_in_threadpool
@@ -273,12 +273,28 @@ def create_app(settings: ServerSettings) -> FastAPI:
         summary="Send several whole files of an upload as one uncompressed tar "
         "(members named by their sha256)",
     )
-    async def post_bundle(upload_id: str, request: Request, lab: Writer) -> dict[str, Any]:
+    async def post_bundle(
+        upload_id: str,
+        request: Request,
+        lab: Writer,
+        commit: Annotated[
+            bool,
+            Query(description="also commit the upload after storing the bundle (its last one)"),
+        ] = False,
+    ) -> Response:
         upload = await run_in_threadpool(catalog.get_upload, upload_id, lab)
         body = await _read_body(request, settings.max_request_bytes)
         wanted = {e.sha256: e for e in upload["manifest"]}
         stored = await run_in_threadpool(store_bundle, body, blobs, wanted)
-        return {"stored": stored}
+        if not commit:
+            return JSONResponse({"stored": stored}, status_code=201)
+        # A small model's files fit in one bundle: one request less per push.
+        record = await run_in_threadpool(_commit, upload, lab)
+        return JSONResponse({**record, "stored": stored}, status_code=201)
+
+    def _commit(upload: dict[str, Any], lab: Lab) -> dict[str, Any]:
+        info = validate_upload(blobs, upload["manifest"], model_id=upload["model_id"])
+        return catalog.commit(lab, upload["upload_id"], info, upload["manifest"])
 
     @app.patch(
         f"{API}/uploads/{{upload_id}}/blobs/{{sha256}}",
@@ -314,13 +330,9 @@ def create_app(settings: ServerSettings) -> FastAPI:
         summary="Check the complete upload as a model and publish it (atomic)",
     )
     def commit_upload(upload_id: str, lab: Writer) -> JSONResponse:
-        upload = catalog.get_upload(upload_id, lab)
-        info = validate_upload(blobs, upload["manifest"], model_id=upload["model_id"])
         # A plain JSON response: the record is JSON already, and an upload's hot path
         # should not pay for FastAPI's generic encoding of it.
-        return JSONResponse(
-            catalog.commit(lab, upload_id, info, upload["manifest"]), status_code=201
-        )
+        return JSONResponse(_commit(catalog.get_upload(upload_id, lab), lab), status_code=201)
 
     @app.post(
         f"{API}/models",

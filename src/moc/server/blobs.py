@@ -11,12 +11,13 @@ was cut off continues from the partial file's size (resumable).
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import re
 import tempfile
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import BinaryIO
 
@@ -26,6 +27,32 @@ from moc.fileio import fsync_dir
 _DIGEST = re.compile(r"^[0-9a-f]{64}$")
 _UPLOAD_ID = re.compile(r"^[0-9A-Za-z_-]{8,64}$")
 _CHUNK = 1 << 20
+
+
+def _load_syncfs() -> Callable[[int], int] | None:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        syncfs: Callable[[int], int] = libc.syncfs
+    except (OSError, AttributeError):
+        return None  # not Linux: callers fsync file by file
+    return syncfs
+
+
+_SYNCFS = _load_syncfs()
+
+
+def _syncfs(root: Path) -> bool:
+    """Flush the whole file system root is on (Linux syncfs); False where that is missing."""
+    if _SYNCFS is None:
+        return False
+    fd = os.open(root, os.O_RDONLY)
+    try:
+        if _SYNCFS(fd) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, f"syncfs of {root} failed: {os.strerror(err)}")
+    finally:
+        os.close(fd)
+    return True
 
 
 class StorageError(MocError):
@@ -116,6 +143,62 @@ class BlobStore:
             return self._commit(tmp, digest.hexdigest(), expected)
         finally:
             tmp.unlink(missing_ok=True)
+
+    def put_many(self, items: Sequence[tuple[bytes, str | None]]) -> list[str]:
+        """Store several (bytes, announced sha256 or None) at once; their digests, in order.
+
+        Like put for each, but the bytes and then the new names reach the disk in one flush
+        each (a file-system sync on Linux) instead of two fsyncs per file: a bundle of small
+        files costs two disk flushes, not forty. A mismatch stores nothing new.
+        """
+        digests = []
+        for data, expected in items:
+            actual = hashlib.sha256(data).hexdigest()
+            if expected is not None and actual != check_digest(expected):
+                raise ChecksumMismatchError(f"sha256 is {actual}, not the announced {expected}")
+            if len(data) > self.max_blob_bytes:
+                raise UploadTooLargeError(f"blob exceeds the {self.max_blob_bytes}-byte limit")
+            digests.append(actual)
+        pending: dict[str, Path] = {}
+        try:
+            for (data, _expected), digest in zip(items, digests, strict=True):
+                if digest in pending or self.path(digest).is_file():
+                    continue
+                fd, tmp_name = tempfile.mkstemp(
+                    prefix=".put.", suffix=".tmp", dir=self.root / "partial"
+                )
+                pending[digest] = Path(tmp_name)
+                with os.fdopen(fd, "wb") as handle:
+                    handle.write(data)
+            if not pending:
+                return digests
+            self._flush(pending.values())  # the bytes are on disk before any name points at them
+            folders: set[Path] = set()
+            for digest, tmp in pending.items():
+                target = self.path(digest)
+                for folder in (target.parent.parent, target.parent):
+                    if not folder.is_dir():
+                        folder.mkdir(exist_ok=True)
+                        folders.add(folder.parent)
+                os.replace(tmp, target)
+                folders.add(target.parent)
+            self._flush(folders)  # ... and the names are on disk before the answer
+        finally:
+            for tmp in pending.values():
+                tmp.unlink(missing_ok=True)
+        return digests
+
+    def _flush(self, paths: Iterable[Path]) -> None:
+        """Make paths' contents durable: one syncfs of the store's file system where there is
+        one (Linux), else an fsync of each."""
+        if _syncfs(self.root):
+            return
+        for path in paths:
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
     def _commit(self, tmp: Path, actual: str, expected: str | None) -> str:
         """Rename a fully written, fsynced temporary file into place as blob actual."""

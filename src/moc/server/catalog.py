@@ -12,12 +12,13 @@ import hashlib
 import re
 import secrets
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import Engine, and_, delete, exists, func, or_, select, update
-from sqlalchemy.engine import Connection, RowMapping
+from sqlalchemy.engine import Connection
 from sqlalchemy.exc import IntegrityError
 
 from moc.errors import ConfigError
@@ -232,7 +233,7 @@ class Catalog:
         for attempt in range(3):
             try:
                 with db.write_transaction(self.engine) as conn:
-                    seq = self._commit(conn, lab, info, listed, size, now)
+                    seq, first = self._commit(conn, lab, info, listed, size, now)
                     if upload_id is not None:
                         conn.execute(delete(uploads).where(uploads.c.id == upload_id))
                 self._stats = None
@@ -241,7 +242,63 @@ class Catalog:
                 # Two commits raced for the same object version or model id: look again.
                 if attempt == 2:
                     raise
+        if first:
+            # Everything in a new object's record is known here: no read-back on the hot path.
+            return self._first_record(seq, lab, info, listed, size, now)
         return self.get_version_by_seq(seq)
+
+    @classmethod
+    def _first_record(
+        cls,
+        seq: int,
+        lab: Lab,
+        info: VersionInfo,
+        listed: list[dict[str, Any]],
+        size: int,
+        now: datetime,
+    ) -> dict[str, Any]:
+        """get_version's record of a just-committed first version of a new object."""
+        row = {
+            "seq": seq,
+            "model_id": info.model_id,
+            "object_id": info.model_id,
+            "version": 1,
+            "lab": lab.name,
+            "name": info.name,
+            "robot": info.robot,
+            "site": info.site,
+            "scan_kind": info.scan_kind,
+            "tags": list(info.tags),
+            "description": info.description,
+            "format_version": info.format_version,
+            "created_at": info.created_at.astimezone(UTC),
+            "uploaded_at": now,
+            "robot_time_s": info.robot_time_s,
+            "human_time_s": info.human_time_s,
+            "crop_count": info.crop_count,
+            "grasp_attempts": info.grasp_attempts,
+            "grasp_successes": info.grasp_successes,
+            "has_depth": info.has_depth,
+            "file_count": len(listed),
+            "size_bytes": size,
+            "thumbnail_path": info.thumbnail_path,
+            "is_latest": True,
+            "summary": info.summary,
+        }
+        record = cls._record(row)
+        record["files"] = sorted(listed, key=lambda e: str(e["path"]))
+        record["versions"] = [
+            {
+                "model_id": info.model_id,
+                "version": 1,
+                "uploaded_at": record["uploaded_at"],
+                "created_at": record["created_at"],
+                "scan_kind": info.scan_kind,
+                "grasp_attempts": info.grasp_attempts,
+                "is_latest": True,
+            }
+        ]
+        return record
 
     def _commit(
         self,
@@ -251,7 +308,8 @@ class Catalog:
         listed: list[dict[str, Any]],
         size: int,
         now: datetime,
-    ) -> int:
+    ) -> tuple[int, bool]:
+        """(seq of the version, whether it is the first version of a new object)."""
         existing = conn.execute(
             select(versions.c.seq, versions.c.lab_id).where(versions.c.model_id == info.model_id)
         ).first()
@@ -262,7 +320,7 @@ class Catalog:
                     "lab; a model version is never overwritten",
                     status=409,
                 )
-            return int(existing.seq)
+            return int(existing.seq), False
         if info.supersedes is not None:
             previous = conn.execute(
                 select(versions.c.object_id, versions.c.lab_id).where(
@@ -326,7 +384,9 @@ class Catalog:
             )
             .returning(versions.c.seq)
         ).scalar_one()
-        conn.execute(files.insert(), [{"version_seq": seq, **e} for e in listed])
+        # One multi-row INSERT, not executemany: on SQLite every executed step hands the GIL
+        # back and forth while the single write lock is held.
+        conn.execute(files.insert().values([{"version_seq": seq, **e} for e in listed]))
         if old_latest is not None:
             conn.execute(
                 update(versions).where(versions.c.seq == old_latest).values(is_latest=False)
@@ -338,24 +398,26 @@ class Catalog:
             .where(objects.c.id == object_id)
             .values(version_count=version, latest_seq=seq)
         )
-        return int(seq)
+        return int(seq), old_latest is None
 
     @staticmethod
     def _index_terms(conn: Connection, seq: int, words: list[str], uploaded_at: datetime) -> None:
         if words:
             conn.execute(
-                terms.insert(),
-                [{"term": w, "version_seq": seq, "uploaded_at": uploaded_at} for w in words],
+                terms.insert().values(
+                    [{"term": w, "version_seq": seq, "uploaded_at": uploaded_at} for w in words]
+                )
             )
 
     @staticmethod
     def _files_of(conn: Connection, seq: int) -> list[dict[str, Any]]:
         rows = conn.execute(
-            select(files.c.path, files.c.sha256, files.c.size_bytes)
-            .where(files.c.version_seq == seq)
-            .order_by(files.c.path)
+            select(files.c.path, files.c.sha256, files.c.size_bytes).where(
+                files.c.version_seq == seq
+            )
         ).mappings()
-        return [dict(r) for r in rows]
+        # Sorted here, not by ORDER BY: a database's collation may order paths otherwise.
+        return sorted((dict(r) for r in rows), key=lambda e: str(e["path"]))
 
     # ------------------------------------------------------------------ reading
     _COLUMNS = (
@@ -386,7 +448,7 @@ class Catalog:
     )
 
     @staticmethod
-    def _record(row: RowMapping) -> dict[str, Any]:
+    def _record(row: Mapping[Any, Any]) -> dict[str, Any]:
         out = dict(row)
         out["created_at"] = _iso(out["created_at"])
         out["uploaded_at"] = _iso(out["uploaded_at"])

@@ -359,7 +359,7 @@ def store_bundle(data: bytes, blobs: BlobStore, wanted: Mapping[str, FileEntry])
         bundle = tarfile.open(fileobj=io.BytesIO(data), mode="r:")  # noqa: SIM115 (closed below)
     except (tarfile.TarError, EOFError, OSError) as exc:
         raise RequestError(f"bundle is not an uncompressed tar: {exc}") from None
-    stored: list[str] = []
+    received: list[tuple[bytes, str | None]] = []
     try:
         with bundle:
             for member in _members(bundle):
@@ -378,11 +378,10 @@ def store_bundle(data: bytes, blobs: BlobStore, wanted: Mapping[str, FileEntry])
                 handle = bundle.extractfile(member)
                 if handle is None:
                     raise RequestError(f"bundle member for {entry.path} cannot be read")
-                body = _read_capped(handle, member.size, member.size)
-                stored.append(blobs.put(body, sha256=entry.sha256))
+                received.append((_read_capped(handle, member.size, member.size), entry.sha256))
     except (tarfile.TarError, EOFError, OSError) as exc:
         raise RequestError(f"bundle is damaged or truncated: {exc}") from None
-    return stored
+    return blobs.put_many(received)
 
 
 def _members(archive: tarfile.TarFile) -> Iterator[tarfile.TarInfo]:
