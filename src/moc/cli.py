@@ -264,6 +264,47 @@ def _pick_run(args: argparse.Namespace) -> int:
     return 0 if summary["success"] else 1
 
 
+def _bench_table_args(parser: argparse.ArgumentParser) -> None:
+    from moc.scan.basic import SCAN_KINDS
+    from moc.tasks.table_setting import PLACE_SETTING
+
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scans and the layout")
+    parser.add_argument(
+        "--scan", choices=SCAN_KINDS, default="basic", help="scan kind for every object"
+    )
+    parser.add_argument(
+        "--objects",
+        default=",".join(g.role for g in PLACE_SETTING),
+        help="comma-separated roles of the setting to run (a shorter run with fewer)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("table-setting"),
+        help="folder for the result JSON and the picture of the final table",
+    )
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _bench_table_run(args: argparse.Namespace) -> int:
+    from moc.fileio import atomic_write_bytes
+    from moc.sim.table_setting import run_table_setting
+
+    roles = [r.strip() for r in str(args.objects).split(",") if r.strip()]
+    result = run_table_setting(
+        seed=args.seed,
+        scan_kind=args.scan,
+        roles=roles,
+        out_dir=args.out,
+        progress=_progress_printer(not args.quiet and not args.json),
+    )
+    path = Path(args.out) / f"table_setting_{args.seed}.json"
+    atomic_write_bytes(path, (json.dumps(result, indent=1) + "\n").encode("utf-8"))
+    _print_summary(result, as_json=args.json)
+    return 0
+
+
 def _learn_args(parser: argparse.ArgumentParser) -> None:
     from moc.learning import BANDITS
 
@@ -602,6 +643,13 @@ COMMANDS: tuple[Command, ...] = (
         example="moc learn --object ycb:025_mug --model models/mug --algorithm pcb --budget 20",
         add_arguments=_learn_args,
         run=_learn_run,
+    ),
+    Command(
+        words=("bench", "table-setting"),
+        help="scan the six YCB table-setting objects, scatter them, set the table, score it",
+        example="moc bench table-setting --seed 1 --out table-setting",
+        add_arguments=_bench_table_args,
+        run=_bench_table_run,
     ),
     Command(
         words=("model", "validate"),

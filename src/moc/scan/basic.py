@@ -58,8 +58,12 @@ class ScanConfig:
     # The marked spot where the operator puts the object: the middle of the region where
     # the simulated arm reaches every crane yaw (moc.sim.baxter.WORKSPACE).
     scan_centre_xy_m: tuple[float, float] = (0.03, -0.03)
-    # A person puts the object down within this distance of the mark, at any yaw.
+    # A person puts the object down within this distance of the mark, at any yaw, or, with
+    # placement_yaw_rad, at that yaw within placement_yaw_error_rad (a standard orientation
+    # that gives the model frame the object's own axes).
     placement_error_m: float = 0.02
+    placement_yaw_rad: float | None = None
+    placement_yaw_error_rad: float = 0.0
     locate_camera_height_m: float = 0.40
     locate_iterations: int = 2
     crops: CropPlanConfig = field(default_factory=CropPlanConfig)
@@ -76,6 +80,10 @@ class ScanConfig:
             )
         if self.locate_iterations < 1:
             raise ConfigError("locate_iterations must be >= 1")
+        if not 0.0 <= self.placement_yaw_error_rad <= math.pi:
+            raise ConfigError(
+                f"placement_yaw_error_rad must be in [0, π], got {self.placement_yaw_error_rad}"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -280,11 +288,15 @@ class _Scanner:
         cfg = self.config
         angle = float(self.rng.uniform(-math.pi, math.pi))
         radius = cfg.placement_error_m * math.sqrt(float(self.rng.uniform()))
+        turn = float(self.rng.uniform(-math.pi, math.pi))
+        if cfg.placement_yaw_rad is not None:
+            # The same draw, scaled: seeds give the same positions either way.
+            turn = cfg.placement_yaw_rad + cfg.placement_yaw_error_rad * turn / math.pi
         self.operator.place_object(
             object_name,
             x_m=cfg.scan_centre_xy_m[0] + radius * math.cos(angle),
             y_m=cfg.scan_centre_xy_m[1] + radius * math.sin(angle),
-            yaw_rad=float(self.rng.uniform(-math.pi, math.pi)),
+            yaw_rad=turn,
         )
 
     def locate(self) -> tuple[tuple[float, float], float]:

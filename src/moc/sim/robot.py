@@ -63,6 +63,7 @@ class SimOperator:
 
     PLACE_TIME_S = 6.0
     RESET_TIME_S = 10.0
+    REMOVE_TIME_S = 4.0  # pick an object up off the table and put it aside
     # Unscrew both fingers, move them to other slots, screw them back (chosen, not measured).
     FINGER_CHANGE_TIME_S = 120.0
 
@@ -94,6 +95,14 @@ class SimOperator:
             self._instances[name] = wc.add_object(name, x_m=x_m, y_m=y_m, yaw_rad=yaw_rad)
         self._placed[name] = (x_m, y_m, yaw_rad)
         self.clock.advance(self.PLACE_TIME_S)
+
+    def remove_object(self, name: str) -> None:
+        """Take the named object off the table (it can be placed again later)."""
+        instance = self.instance(name)
+        self._workcell.remove_object(instance)
+        self._instances.pop(name, None)
+        self._placed.pop(name, None)
+        self.clock.advance(self.REMOVE_TIME_S)
 
     def change_fingers(self, slot: str) -> None:
         """Move the gripper's fingers to another slot (moc.sim.baxter.FINGER_SLOTS)."""

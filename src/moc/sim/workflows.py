@@ -417,11 +417,18 @@ def pick_config(robot: SimRobot) -> PickConfig:
 
 
 def pick_with_model(
-    robot: SimRobot, model: ObjectModel, start_xy_m: tuple[float, float], grasp_index: int
+    robot: SimRobot,
+    model: ObjectModel,
+    start_xy_m: tuple[float, float],
+    grasp_index: int,
+    *,
+    shake: bool = True,
 ) -> tuple[PickResult, ServoResult | None]:
     """locate_and_pick at the model's servo height, then its higher registration heights,
-    with the fingers the grasp is for."""
+    with the fingers the grasp is for; shake=False skips the shake after the lift (an
+    object to be placed should not swing in the fingers)."""
     mount_fingers(robot, model, grasp_index)
+    config = pick_config(robot)
     return locate_and_pick(
         robot,
         model,
@@ -429,7 +436,7 @@ def pick_with_model(
         height_m=servo_height_m(model),
         fallback_heights_m=servo_fallback_heights_m(model),
         grasp_index=grasp_index,
-        config=pick_config(robot),
+        config=config if shake else dataclasses.replace(config, shake_m=0.0),
     )
 
 

@@ -429,10 +429,10 @@ def start_gate_m(object_top_z_m: float | None, camera_height_m: float) -> float:
     return START_OFFSET_M * min(parallax, 2.0)
 
 
-def _servo_at_heights(
+def servo_at_heights(
     robot: Robot, model: ObjectModel, start_xy_m: tuple[float, float], heights_m: Sequence[float]
 ) -> ServoResult:
-    """servo_to_object at the first of heights_m where it finds the object; the last error.
+    """servo_to_object at the first of heights_m where it finds the object; else the last error.
 
     The servo refuses a first fix farther than START_OFFSET_M from the start point; for a
     tall object that gate is widened by the parallax of its top: seen off-centre from a
@@ -478,7 +478,7 @@ def locate_and_pick(
     """
     t0 = robot.clock.now_s
     try:
-        servo = _servo_at_heights(robot, model, start_xy_m, [height_m, *fallback_heights_m])
+        servo = servo_at_heights(robot, model, start_xy_m, [height_m, *fallback_heights_m])
     except (LocalizationError, UnreachableError) as error:
         outcome = "not_detected" if isinstance(error, LocalizationError) else "unreachable"
         failed = PickResult(
@@ -559,3 +559,50 @@ def put_back(
         yaw_rad=crane_yaw(frame),
         config=config,
     )
+
+
+def push(
+    robot: Robot,
+    *,
+    from_xy_m: tuple[float, float],
+    to_xy_m: tuple[float, float],
+    contact_radius_m: float,
+    fingertip_z_m: float = 0.012,
+    clearance_m: float = 0.03,
+    approach_z_m: float = 0.12,
+    speed: float = 0.3,
+) -> float:
+    """Push an object whose centre is at from_xy_m toward to_xy_m with the closed fingers;
+    robot seconds.
+
+    For what the gripper cannot lift (a plate wider than the open fingers): the hand comes
+    down clearance_m behind the object's edge (contact_radius_m from its centre, on the far
+    side from the goal), the closed fingers across the direction of the push, and moves in
+    a straight line until the object's centre should be at the goal, then goes back up.
+    UnreachableError or CollisionError (the fingers would hit the table) propagate.
+    """
+    if contact_radius_m <= 0.0 or clearance_m < 0.0 or fingertip_z_m <= 0.0:
+        raise ConfigError("push needs contact_radius_m > 0, clearance_m >= 0, fingertip_z_m > 0")
+    t0 = robot.clock.now_s
+    start = np.asarray(from_xy_m, dtype=np.float64)
+    goal = np.asarray(to_xy_m, dtype=np.float64)
+    distance = float(np.linalg.norm(goal - start))
+    if distance < 1e-3:
+        return 0.0
+    u = (goal - start) / distance
+    # The fingers close along hand x: across the push, so they meet the edge side by side.
+    yaw = wrap_angle(math.atan2(float(u[1]), float(u[0])) + math.pi / 2)
+    behind = start - u * (contact_radius_m + clearance_m)
+    end = behind + u * (distance + clearance_m)
+    robot.close_gripper()
+    robot.move_hand(crane_pose(float(behind[0]), float(behind[1]), approach_z_m, yaw))
+    try:
+        robot.move_hand(
+            crane_pose(float(behind[0]), float(behind[1]), fingertip_z_m, yaw), speed=0.5
+        )
+        robot.move_hand(crane_pose(float(end[0]), float(end[1]), fingertip_z_m, yaw), speed=speed)
+    finally:
+        here = robot.hand_pose().position_m
+        robot.move_hand(crane_pose(float(here[0]), float(here[1]), approach_z_m, yaw))
+        robot.open_gripper()
+    return robot.clock.now_s - t0

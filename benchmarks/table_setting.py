@@ -1,0 +1,122 @@
+"""The YCB table-setting benchmark: scan six objects, scatter them, set the table, score it.
+
+Each seed runs moc.sim.table_setting.run_table_setting end to end in the simulated workcell
+(basic scans by default): the scans, the operator's random layout, the robot's detection,
+localization, picks and places, and the score from the simulator's final poses (3 points
+an object inside its goal region, 2 near it, 1 moved toward it; 18 at most). Baseline in
+the same run: the table as the operator left it, scored the same way. The reference system
+scored 10 after under 60 minutes of robot time scanning.
+
+    MOC_YCB_DIR=../shared/assets/ycb PYTHONPATH=src .venv/bin/python benchmarks/table_setting.py \
+        [--seeds 0,1,2,3,4] [--scan basic|minimal] [--objects plate,fork,...]
+
+Writes benchmarks/results/table_setting.json and a picture of each final table in
+benchmarks/results/table_setting/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent
+RESULTS = ROOT / "results" / "table_setting.json"
+PICTURES = ROOT / "results" / "table_setting"
+REFERENCE_SCORE = 10
+REFERENCE_SCAN_ROBOT_TIME_S = 3600.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the seeds, print a table, write the JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--scan", default="basic", choices=("basic", "minimal"))
+    parser.add_argument("--objects", default="", help="comma-separated roles (default: all six)")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    sys.path.insert(0, str(ROOT.parent / "src"))
+    from moc.sim.table_setting import run_table_setting
+
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    roles = [r for r in args.objects.split(",") if r.strip()] or None
+    pictures = args.out.parent / "table_setting"
+    runs: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    for seed in seeds:
+        run = run_table_setting(seed=seed, scan_kind=args.scan, roles=roles, out_dir=pictures)
+        if run["picture"]:
+            run["picture"] = str(Path(str(run["picture"])).relative_to(args.out.parent))
+        runs.append(run)
+        print(
+            f"seed {seed}: score {run['score']}/{run['max_score']} (untouched "
+            f"{run['untouched_score']}), scan {run['scan_robot_time_s'] / 60:.1f} min, "
+            f"set {run['set_robot_time_s'] / 60:.1f} min robot time, wall {run['wall_time_s']:.0f} s",
+            flush=True,
+        )
+    scores = [r["score"] for r in runs]
+    per_role: dict[str, list[int]] = {}
+    for run in runs:
+        for row in run["objects"]:
+            per_role.setdefault(row["role"], []).append(row["points"])
+    failures: dict[str, int] = {}
+    for run in runs:
+        for kind, roles_hit in run["failures"].items():
+            failures[kind] = failures.get(kind, 0) + len(roles_hit)
+    scan_time = statistics.mean(r["scan_robot_time_s"] for r in runs)
+    summary = {
+        "seeds": len(runs),
+        "scan_kind": args.scan,
+        "mean_score": round(statistics.mean(scores), 2),
+        "median_score": statistics.median(scores),
+        "min_score": min(scores),
+        "max_score": max(scores),
+        "max_possible": runs[0]["max_score"],
+        "untouched_mean_score": round(statistics.mean(r["untouched_score"] for r in runs), 2),
+        "scan_robot_time_s": round(scan_time, 1),
+        "set_robot_time_s": round(statistics.mean(r["set_robot_time_s"] for r in runs), 1),
+        "human_time_s": round(statistics.mean(r["human_time_s"] for r in runs), 1),
+        "wall_time_s": round(statistics.mean(r["wall_time_s"] for r in runs), 1),
+        "mean_points_by_object": {k: round(statistics.mean(v), 2) for k, v in per_role.items()},
+        "failures": failures,
+        "reference": {"score": REFERENCE_SCORE, "scan_robot_time_s": REFERENCE_SCAN_ROBOT_TIME_S},
+        "targets": {
+            "mean_score_above_reference": statistics.mean(scores) > REFERENCE_SCORE,
+            "scan_robot_time_under_reference": scan_time < REFERENCE_SCAN_ROBOT_TIME_S,
+        },
+    }
+    result = {
+        "summary": summary,
+        "runs": runs,
+        "machine": {
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+        },
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    tmp.replace(args.out)
+    print(f"\n{'object':>8} {'mean points':>12}")
+    for role, mean in summary["mean_points_by_object"].items():
+        print(f"{role:>8} {mean:>12.2f}")
+    print(
+        f"\nmean score {summary['mean_score']} (min {summary['min_score']}, untouched "
+        f"{summary['untouched_mean_score']}; reference {REFERENCE_SCORE}), scan robot time "
+        f"{scan_time / 60:.1f} min (reference < 60), failures {failures}"
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
