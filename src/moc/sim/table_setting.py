@@ -573,6 +573,9 @@ def run_table_setting(
         located: dict[str, Detection] = {
             label: det for det, label in zip(found, labels, strict=True) if label is not None
         }
+        # For the report: every sighting with the role the robot gave it and where the
+        # objects truly were when it was made.
+        sightings = [(label, det, start) for det, label in zip(found, labels, strict=True)]
         at_goal = {g.role: goal_bounds(scans[g.role], g) for g in goals}
         handled: dict[str, _Handled] = {}
         by_role = {g.role: g for g in goals}
@@ -590,7 +593,9 @@ def run_table_setting(
                 [{m.label: m.score for m in det.matches} for det in again],
                 [g.role for g in goals],
             )
+            truth_now = {g.role: _true_pose(robot, g.object_name) for g in goals}
             for det, label in zip(again, relabelled, strict=True):
+                sightings.append((label, det, truth_now))
                 if label is not None and label in wanted:
                     located[label] = det
 
@@ -639,7 +644,6 @@ def run_table_setting(
         set_human_s = robot.operator.clock.now_s - set_h0
 
         # Truth, for the score and the report only.
-        truth_at = {g.role: np.array(start[g.role][0]) for g in goals}
         rows = []
         scores: list[ObjectScore] = []
         for goal in goals:
@@ -654,8 +658,9 @@ def run_table_setting(
             did = handled.get(goal.role)
             detections = [
                 (label, det)
-                for det, label in zip(found, labels, strict=True)
-                if _nearest_role(det.xy_m, truth_at) == goal.role
+                for label, det, truth in sightings
+                if _nearest_role(det.xy_m, {r: np.array(t[0]) for r, t in truth.items()})
+                == goal.role
             ]
             rows.append(
                 {
@@ -745,8 +750,8 @@ def _failures(rows: list[dict[str, object]]) -> dict[str, list[str]]:
         assert isinstance(labels, list)
         if not labels:
             add("not_detected", row["role"])
-        elif any(label != row["role"] for label in labels):
-            add("confused", row["role"])
+        elif any(label is not None and label != row["role"] for label in labels):
+            add("confused", row["role"])  # a sighting of it was taken for another object
         outcome = str(row["outcome"])
         if outcome in ("placed", "pushed"):
             if row["points"] != 3:
