@@ -57,6 +57,7 @@ from moc.tasks.pick import PickResult, place, push, servo_at_heights, table_T_mo
 from moc.tasks.scene import Detection, add_model_to_detector, detect_objects, overhead_view_points
 from moc.tasks.servo import ServoResult
 from moc.tasks.table_setting import (
+    GOAL_RADIUS_M,
     PLACE_SETTING,
     SCAN_YAW_RAD,
     ObjectScore,
@@ -469,23 +470,63 @@ def _true_pose(robot: SimRobot, name: str) -> tuple[tuple[float, float], float]:
     return (float(pose.position_m[0]), float(pose.position_m[1])), crane_yaw_of(pose)
 
 
-def _picture(robot: SimRobot, path: Path, area: Area) -> Path:
-    """The final table from straight above the area's middle, robot hidden."""
+PICTURE_FOVY_DEG = 32.0
+
+
+def _picture(robot: SimRobot, path: Path, area: Area, goals: Sequence[SettingGoal]) -> Path:
+    """The final table from straight above the area's middle (robot hidden), each goal
+    region drawn on it: a circle of GOAL_RADIUS_M, a tick towards where the handle goes, and
+    the role."""
     from moc.geometry import crane_pose
 
     x = (area.x_min_m + area.x_max_m) / 2.0
     y = (area.y_min_m + area.y_max_m) / 2.0
     # A camera looking straight down with image x along the table's -y (the diner's
     # right to the right when the diner is at the bottom of the picture).
-    camera = crane_pose(x, y, PICTURE_HEIGHT_M, -math.pi / 2)
+    table_T_camera = crane_pose(x, y, PICTURE_HEIGHT_M, -math.pi / 2)
     width, height = PICTURE_SIZE_PX
     rgb = robot.workcell.render(
-        camera, width_px=width, height_px=height, fovy_deg=32.0, show_robot=False
+        table_T_camera,
+        width_px=width,
+        height_px=height,
+        fovy_deg=PICTURE_FOVY_DEG,
+        show_robot=False,
     )
+    bgr = np.ascontiguousarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    focal_px = (height / 2.0) / math.tan(math.radians(PICTURE_FOVY_DEG) / 2.0)
+    camera_T_table = table_T_camera.inverse().matrix()
+
+    def pixel(px_m: float, py_m: float) -> tuple[int, int]:
+        c = camera_T_table @ np.array([px_m, py_m, 0.0, 1.0])
+        u = focal_px * c[0] / c[2] + (width - 1) / 2.0
+        v = focal_px * c[1] / c[2] + (height - 1) / 2.0
+        return round(float(u)), round(float(v))
+
+    white = (255, 255, 255)
+    for goal in goals:
+        centre = pixel(goal.x_m, goal.y_m)
+        edge = pixel(goal.x_m + GOAL_RADIUS_M, goal.y_m)
+        radius_px = max(2, int(math.dist(centre, edge)))
+        cv2.circle(bgr, centre, radius_px, white, 1, cv2.LINE_AA)
+        if goal.yaw_rad is not None:
+            # Towards the handle: the standard orientation's +x, turned by the goal's yaw.
+            tip = pixel(
+                goal.x_m + 2.0 * GOAL_RADIUS_M * math.cos(goal.yaw_rad),
+                goal.y_m + 2.0 * GOAL_RADIUS_M * math.sin(goal.yaw_rad),
+            )
+            cv2.line(bgr, centre, tip, white, 1, cv2.LINE_AA)
+        cv2.putText(
+            bgr,
+            goal.role,
+            (centre[0] + radius_px + 3, centre[1] + 4),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            white,
+            1,
+            cv2.LINE_AA,
+        )
     # JPEG: the finely textured table makes a PNG of it about 1 MB.
-    ok, data = cv2.imencode(
-        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90]
-    )
+    ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])
     if not ok:
         raise ConfigError(f"could not encode the picture of the table for {path}")
     return atomic_write_bytes(path, data.tobytes())
@@ -694,7 +735,7 @@ def run_table_setting(
         picture = None
         if out_dir is not None:
             picture = str(
-                _picture(robot, Path(out_dir) / f"table_setting_{seed}.jpg", SETTING_AREA)
+                _picture(robot, Path(out_dir) / f"table_setting_{seed}.jpg", SETTING_AREA, goals)
             )
         total = sum(s.points for s in scores)
         # The baseline: the table as the operator left it, scored the same way.
