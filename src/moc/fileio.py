@@ -24,7 +24,8 @@ def moc_cache_dir() -> Path:
 
 
 def fsync_dir(path: Path) -> None:
-    """Flush a folder's entries to disk, so a rename into it survives a crash."""
+    """Flush a path to disk: a folder's entries (so a rename into it survives a crash) or a
+    file's bytes."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)

@@ -15,9 +15,9 @@ import pytest
 from moc.cli import main
 from moc.errors import ConfigError
 from moc.scan.basic import ScanConfig
+from moc.sim.baxter import Workspace
 from moc.sim.robot import SimRobot
 from moc.sim.table_setting import (
-    Area,
     _Footprint,
     _order,
     _separated,
@@ -30,7 +30,7 @@ from moc.tasks.table_setting import score_object, setting_goal
 
 def test_random_layouts_keep_footprints_apart_inside_the_area() -> None:
     halves = [(0.131, 0.131), (0.081, 0.081), (0.1, 0.015), (0.094, 0.042), (0.108, 0.011)]
-    area = Area(x_min_m=-0.12, x_max_m=0.30, y_min_m=-0.40, y_max_m=0.34)
+    area = Workspace(x_min_m=-0.12, x_max_m=0.30, y_min_m=-0.40, y_max_m=0.34)
     rng = np.random.default_rng(3)
     for _ in range(5):
         layout = random_layout(halves, rng, area=area)

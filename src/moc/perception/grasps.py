@@ -178,6 +178,19 @@ def _grid(
     )
 
 
+def largest_patch(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The largest 8-connected patch of a mask of raised height-map cells.
+
+    Range noise leaves single raised cells scattered over the table, which would drag a
+    centroid and axes (a 3 x 6 cm box measured 20 x 12 cm with them).
+    """
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    if count <= 2:
+        return mask
+    sizes = np.bincount(labels[mask], minlength=count)
+    return np.asarray(labels == int(np.argmax(sizes)))
+
+
 def object_frame(
     heightmap: HeightMap | DepthData, *, config: GraspConfig | None = None, fine: bool = False
 ) -> ObjectFrame:
@@ -196,14 +209,7 @@ def object_frame(
         grid, cell_m, origin = _grid(heightmap)
     with np.errstate(invalid="ignore"):
         above = np.isfinite(grid) & (grid > cfg.min_object_height_m)
-    # The object is the largest 8-connected patch of raised cells: range noise leaves
-    # single raised cells scattered over the table, which would drag the centroid and
-    # the axes (a 3 x 6 cm box measured 20 x 12 cm with them).
-    count, labels = cv2.connectedComponents(above.astype(np.uint8), connectivity=8)
-    if count > 2:
-        sizes = np.bincount(labels[above], minlength=count)
-        above = labels == int(np.argmax(sizes))
-    rows, cols = np.nonzero(above)
+    rows, cols = np.nonzero(largest_patch(above))
     if rows.size == 0:
         raise NoObjectError(
             f"the {grid.shape[0]}x{grid.shape[1]} height map has no cell higher than "

@@ -194,11 +194,7 @@ class BlobStore:
         if _syncfs(self.root):
             return
         for path in paths:
-            fd = os.open(path, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            fsync_dir(path)
 
     def _commit(self, tmp: Path, actual: str, expected: str | None) -> str:
         """Rename a fully written, fsynced temporary file into place as blob actual."""

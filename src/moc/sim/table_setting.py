@@ -37,10 +37,12 @@ from moc.errors import (
     UnreachableError,
 )
 from moc.fileio import atomic_write_bytes
+from moc.geometry import crane_pose
 from moc.model import GraspData, ObjectModel
 from moc.perception.detector import Detector
 from moc.perception.registration import registered_frame
 from moc.scan.basic import ScanConfig, scan_object
+from moc.sim.baxter import Workspace
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
 from moc.sim.workflows import (
@@ -53,6 +55,7 @@ from moc.sim.workflows import (
     servo_height_m,
     slot_fingers,
 )
+from moc.sim.ycb import ycb_object
 from moc.tasks.pick import PickResult, place, push, servo_at_heights, table_T_model_from_servo
 from moc.tasks.scene import Detection, add_model_to_detector, detect_objects, overhead_view_points
 from moc.tasks.servo import ServoResult
@@ -63,6 +66,7 @@ from moc.tasks.table_setting import (
     ObjectScore,
     SettingGoal,
     assign_labels,
+    footprint_cells_xy_m,
     goal_model_pose,
     max_score,
     model_centre_xy_m,
@@ -72,19 +76,9 @@ from moc.tasks.table_setting import (
 ProgressCallback = Callable[[str, int, int], None]
 
 
-@dataclass(frozen=True, kw_only=True)
-class Area:
-    """An axis-aligned region of the table, metres."""
-
-    x_min_m: float
-    x_max_m: float
-    y_min_m: float
-    y_max_m: float
-
-
 # Where the operator may put the objects: inside the arm's reach for the servo's views and
 # the grasps (a little beyond moc.sim.baxter.WORKSPACE, which holds every yaw up to 0.55 m).
-SETTING_AREA = Area(x_min_m=-0.12, x_max_m=0.30, y_min_m=-0.40, y_max_m=0.34)
+SETTING_AREA = Workspace(x_min_m=-0.12, x_max_m=0.30, y_min_m=-0.40, y_max_m=0.34)
 PLACEMENT_GAP_M = 0.02
 MAX_ATTEMPTS = 3
 # What no grasp lifts is pushed, at most this often, until the robot sees it this close.
@@ -134,7 +128,7 @@ def _separated(a: _Footprint, b: _Footprint, gap_m: float) -> bool:
 
 
 def random_layout(
-    half_sizes_m: Sequence[tuple[float, float]], rng: np.random.Generator, *, area: Area
+    half_sizes_m: Sequence[tuple[float, float]], rng: np.random.Generator, *, area: Workspace
 ) -> list[tuple[float, float, float]]:
     """(x, y, yaw) per object: footprints inside area, PLACEMENT_GAP_M apart; the largest
     first. ConfigError when no layout is found."""
@@ -170,7 +164,6 @@ class _Handled:
     """What the robot did with one object."""
 
     role: str
-    detected_as: str | None  # the role the robot gave the detection it acted on
     outcome: str  # placed, or why not (a pick outcome, not_detected, unreachable_goal, ...)
     attempts: int
     robot_time_s: float
@@ -200,22 +193,16 @@ def _overlap(a: Bounds, b: Bounds, margin_m: float) -> bool:
 def goal_bounds(model: ObjectModel, goal: SettingGoal) -> Bounds:
     """The table bounds the object covers at its goal, from its height map (a square of
     its scan radius without one)."""
-    centre = model_centre_xy_m(model)
-    yaw = 0.0 if goal.yaw_rad is None else goal.yaw_rad - SCAN_YAW_RAD
-    if model.depth is not None:
-        grid = np.asarray(model.depth.heightmap_m, dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            rows, cols = np.nonzero(np.isfinite(grid) & (grid > 0.004))
-        if rows.size:
-            ox, oy = model.depth.origin_xy_m
-            cell = model.depth.cell_m
-            dx = ox + cols * cell - centre[0]
-            dy = oy + rows * cell - centre[1]
-            c, s = math.cos(yaw), math.sin(yaw)
-            x = goal.x_m + c * dx - s * dy
-            y = goal.y_m + s * dx + c * dy
-            half = cell / 2.0
-            return (x.min() - half, y.min() - half, x.max() + half, y.max() + half)
+    cells = footprint_cells_xy_m(model)
+    if len(cells) and model.depth is not None:
+        centre = model_centre_xy_m(model)
+        yaw = 0.0 if goal.yaw_rad is None else goal.yaw_rad - SCAN_YAW_RAD
+        dx, dy = cells[:, 0] - centre[0], cells[:, 1] - centre[1]
+        c, s = math.cos(yaw), math.sin(yaw)
+        x = goal.x_m + c * dx - s * dy
+        y = goal.y_m + s * dx + c * dy
+        half = model.depth.cell_m / 2.0
+        return (x.min() - half, y.min() - half, x.max() + half, y.max() + half)
     radius = model.metadata.attributes.get("object_radius_m")
     r = float(radius) if isinstance(radius, int | float) else 0.1
     return (goal.x_m - r, goal.y_m - r, goal.x_m + r, goal.y_m + r)
@@ -261,14 +248,11 @@ def _robot_error(
     """Where the robot sees the object against its goal: ((dx, dy) metres, signed yaw
     radians or None). The yaw is modulo the template's symmetry (None when the goal or the
     template has no yaw)."""
-    table_T_model = table_T_model_from_servo(model, servo)
-    cx, cy = model_centre_xy_m(model)
-    centre = table_T_model.matrix() @ np.array([cx, cy, 0.0, 1.0])
-    offset = (float(centre[0]) - goal.x_m, float(centre[1]) - goal.y_m)
+    cx, cy = _centre_seen(model, servo)
+    offset = (cx - goal.x_m, cy - goal.y_m)
     if goal.yaw_rad is None or not servo.yaw_defined:
         return offset, None
-    x_axis = table_T_model.rotation[:, 0]
-    yaw = math.atan2(float(x_axis[1]), float(x_axis[0])) + SCAN_YAW_RAD
+    yaw = crane_yaw_of(table_T_model_from_servo(model, servo)) + SCAN_YAW_RAD
     period = 2.0 * math.pi / servo.symmetry_order
     return offset, math.remainder(yaw - goal.yaw_rad, period)
 
@@ -290,7 +274,6 @@ def _set_one(
     model: ObjectModel,
     goal: SettingGoal,
     start_xy_m: tuple[float, float],
-    detected_as: str,
 ) -> _Handled:
     """Pick the object seen at start_xy_m and place it at its goal, then look: an object
     the robot sees off its goal (PLACE_TOLERANCE_M, PLACE_TOLERANCE_RAD) is picked and
@@ -308,7 +291,6 @@ def _set_one(
     def handled(outcome: str, attempts: int) -> _Handled:
         return _Handled(
             role=goal.role,
-            detected_as=detected_as,
             outcome=outcome,
             attempts=attempts,
             robot_time_s=robot.clock.now_s - t0,
@@ -400,16 +382,11 @@ def _back_edge_m(
 ) -> float:
     """How far behind its centre (away from the goal) the object reaches, from its height map."""
     assert model.depth is not None
-    grid = np.asarray(model.depth.heightmap_m, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        rows, cols = np.nonzero(np.isfinite(grid) & (grid > 0.004))
-    if rows.size == 0:
+    cells = footprint_cells_xy_m(model)
+    if len(cells) == 0:
         return 0.01
-    ox, oy = model.depth.origin_xy_m
-    cells = np.stack(
-        [ox + cols * model.depth.cell_m, oy + rows * model.depth.cell_m, 0 * rows, 1 + 0 * rows]
-    )
-    table_xy = (table_T_model_from_servo(model, servo).matrix() @ cells)[:2].T
+    homogeneous = np.column_stack([cells, np.zeros(len(cells)), np.ones(len(cells))]).T
+    table_xy = (table_T_model_from_servo(model, servo).matrix() @ homogeneous)[:2].T
     u = np.asarray(goal_xy_m) - np.asarray(centre_xy_m)
     u = u / max(float(np.linalg.norm(u)), 1e-9)
     behind = (np.asarray(centre_xy_m) - table_xy) @ u
@@ -419,13 +396,10 @@ def _back_edge_m(
 def _min_width_m(model: ObjectModel) -> float:
     """The object's width across its narrowest principal axis, from its height map."""
     assert model.depth is not None
-    grid = np.asarray(model.depth.heightmap_m, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        rows, cols = np.nonzero(np.isfinite(grid) & (grid > 0.004))
-    if rows.size < 3:
+    xy = footprint_cells_xy_m(model)
+    if len(xy) < 3:
         return 0.0
-    xy = np.stack([cols, rows], axis=1).astype(np.float64) * model.depth.cell_m
-    xy -= xy.mean(axis=0)
+    xy = xy - xy.mean(axis=0)
     _values, vectors = np.linalg.eigh(xy.T @ xy)
     across = xy @ vectors[:, 0]  # the eigenvector of the smallest spread
     return float(across.max() - across.min()) + model.depth.cell_m
@@ -473,12 +447,10 @@ def _true_pose(robot: SimRobot, name: str) -> tuple[tuple[float, float], float]:
 PICTURE_FOVY_DEG = 32.0
 
 
-def _picture(robot: SimRobot, path: Path, area: Area, goals: Sequence[SettingGoal]) -> Path:
+def _picture(robot: SimRobot, path: Path, area: Workspace, goals: Sequence[SettingGoal]) -> Path:
     """The final table from straight above the area's middle (robot hidden), each goal
     region drawn on it: a circle of GOAL_RADIUS_M, a tick towards where the handle goes, and
     the role."""
-    from moc.geometry import crane_pose
-
     x = (area.x_min_m + area.x_max_m) / 2.0
     y = (area.y_min_m + area.y_max_m) / 2.0
     # A camera looking straight down with image x along the table's -y (the diner's
@@ -584,15 +556,8 @@ def run_table_setting(
         scan_robot_s, scan_human_s = robot.clock.now_s, robot.operator.clock.now_s
 
         # The operator scatters the objects.
-        from moc.sim.ycb import ycb_object
-
-        halves = [
-            (
-                ycb_object(g.object_name.split(":", 1)[1]).extents_m[0] / 2.0,
-                ycb_object(g.object_name.split(":", 1)[1]).extents_m[1] / 2.0,
-            )
-            for g in goals
-        ]
+        extents = [ycb_object(g.object_name.split(":", 1)[1]).extents_m for g in goals]
+        halves = [(e[0] / 2.0, e[1] / 2.0) for e in extents]
         layout = random_layout(halves, rng, area=SETTING_AREA)
         for goal, (x, y, yaw) in zip(goals, layout, strict=True):
             robot.operator.place_object(goal.object_name, x_m=x, y_m=y, yaw_rad=yaw)
@@ -644,9 +609,7 @@ def run_table_setting(
         while True:
             while pending:
                 role = pending.pop(0)
-                handled[role] = _set_one(
-                    robot, scans[role], by_role[role], located[role].xy_m, role
-                )
+                handled[role] = _set_one(robot, scans[role], by_role[role], located[role].xy_m)
                 if progress is not None:
                     progress("set", len(handled), len(handled) + len(pending))
                 plans.append(

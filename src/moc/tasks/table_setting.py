@@ -25,8 +25,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from moc.errors import ConfigError
-from moc.geometry import Pose, wrap_angle
+from moc.geometry import FloatArray, Pose, wrap_angle
 from moc.model import ObjectModel
+from moc.perception.grasps import largest_patch
 from moc.perception.registration import planar_pose
 
 # The operator scans every object at this yaw of its standard orientation (see above).
@@ -134,6 +135,20 @@ def max_score(goals: Sequence[SettingGoal] = PLACE_SETTING) -> int:
     return POINTS_IN_GOAL * len(goals)
 
 
+def footprint_cells_xy_m(model: ObjectModel, *, one_patch: bool = False) -> FloatArray:
+    """Model-frame (x, y) centres (N, 2) of the height-map cells above _OBJECT_CELL_M (the
+    largest patch of them with one_patch); none without a height map."""
+    if model.depth is None:
+        return np.zeros((0, 2))
+    grid = np.asarray(model.depth.heightmap_m, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        above = np.isfinite(grid) & (grid > _OBJECT_CELL_M)
+    rows, cols = np.nonzero(largest_patch(above) if one_patch else above)
+    ox, oy = model.depth.origin_xy_m
+    cell = model.depth.cell_m
+    return np.stack([ox + cols * cell, oy + rows * cell], axis=1).astype(np.float64)
+
+
 def model_centre_xy_m(model: ObjectModel) -> tuple[float, float]:
     """The object's centre in its model frame: the middle of its footprint's bounding box.
 
@@ -145,32 +160,13 @@ def model_centre_xy_m(model: ObjectModel) -> tuple[float, float]:
     located = model.metadata.attributes.get("scan_xy_m")
     if isinstance(located, list | tuple) and len(located) == 2:
         return float(located[0]), float(located[1])  # type: ignore[arg-type]
-    if model.depth is not None:
-        grid = np.asarray(model.depth.heightmap_m, dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            above = np.isfinite(grid) & (grid > _OBJECT_CELL_M)
-        rows, cols = np.nonzero(_largest_patch(above))
-        if rows.size:
-            ox, oy = model.depth.origin_xy_m
-            cell = model.depth.cell_m
-            return (
-                float(ox + cell * (cols.min() + cols.max()) / 2.0),
-                float(oy + cell * (rows.min() + rows.max()) / 2.0),
-            )
+    cells = footprint_cells_xy_m(model, one_patch=True)
+    if len(cells):
+        middle = (cells.min(axis=0) + cells.max(axis=0)) / 2.0
+        return float(middle[0]), float(middle[1])
     raise ConfigError(
         f"model {model.metadata.id} has neither scan_xy_m nor a height map: its centre is unknown"
     )
-
-
-def _largest_patch(mask: np.ndarray) -> np.ndarray:
-    """The largest 8-connected patch of a boolean mask (range noise leaves stray cells)."""
-    import cv2
-
-    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    if count <= 2:
-        return mask
-    sizes = np.bincount(labels[mask], minlength=count)
-    return np.asarray(labels == int(np.argmax(sizes)))
 
 
 def goal_model_pose(
