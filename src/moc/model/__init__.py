@@ -7,6 +7,7 @@ from moc.model.io import (
     validate_model,
     write_model,
 )
+from moc.model.limits import DEFAULT_LIMITS, ModelLimits
 from moc.model.schema import (
     CONTINUOUS_SYMMETRY,
     FORMAT_VERSION,
@@ -22,7 +23,6 @@ from moc.model.schema import (
     GraspData,
     GraspEstimate,
     GraspProposal,
-    JsonValue,
     ModelMetadata,
     ModelSummary,
     ObjectModel,
@@ -30,9 +30,11 @@ from moc.model.schema import (
     RegistrationCrop,
     new_model_id,
 )
+from moc.model.values import JsonValue
 
 __all__ = [
     "CONTINUOUS_SYMMETRY",
+    "DEFAULT_LIMITS",
     "FORMAT_VERSION",
     "GRASP_OUTCOMES",
     "MAX_SYMMETRY_ORDER",
@@ -47,6 +49,7 @@ __all__ = [
     "GraspEstimate",
     "GraspProposal",
     "JsonValue",
+    "ModelLimits",
     "ModelMetadata",
     "ModelSummary",
     "ObjectModel",

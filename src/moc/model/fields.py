@@ -2,32 +2,47 @@
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
 
 from moc.errors import ModelFormatError
 from moc.geometry import Pose
-from moc.model.schema import JsonValue, plain_value
+from moc.model.limits import DEFAULT_LIMITS, ModelLimits
+from moc.model.values import (
+    MAX_DISTANCE_M,
+    MAX_QUATERNION,
+    JsonValue,
+    as_utc,
+    check_integer,
+    check_number,
+    check_text,
+    plain_value,
+    show,
+    type_name,
+)
+from moc.model.yaml_guard import NodeBudget, load_document
 
 
 class Flow(list[Any]):
     """A list written in YAML flow style ([a, b, c]): poses, shapes, short vectors."""
 
 
-# libyaml's parser and emitter when PyYAML has them (same documents, ~10x faster: a
-# server validates every upload's YAML); the pure-Python ones otherwise.
-_SafeLoader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+# libyaml's emitter when PyYAML has it (same documents, ~10x faster); the pure-Python one
+# otherwise. The loader is chosen the same way in moc.model.yaml_guard.
 _SafeDumper: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 class _Dumper(_SafeDumper):  # type: ignore[misc]
     """SafeDumper that writes Flow lists inline; everything it writes safe_load reads back."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        """Never write anchors/aliases: readers refuse documents with many (YAML bombs)."""
+        return True
 
 
 def _represent_flow(dumper: Any, data: Flow) -> yaml.Node:
@@ -73,45 +88,19 @@ def pose_dict(pose: Pose) -> dict[str, Flow]:
     return {key: Flow(plain[key]) for key in ("position_m", "quat_wxyz")}
 
 
-def _show(value: object) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def _type_name(value: object) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, Mapping):
-        return "a mapping"
-    if isinstance(value, list):
-        return "a list"
-    return f"{type(value).__name__} {_show(value)}"
-
-
-def load_yaml(file: str, data: bytes) -> Fields:
-    """Parse YAML bytes with yaml.safe_load; the top level must be a mapping."""
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise ModelFormatError(
-            f"{file}: not UTF-8 text ({error.reason} at byte {error.start})"
-        ) from None
-    try:
-        top = yaml.load(text, Loader=_SafeLoader)
-    except yaml.YAMLError as error:
-        where = ""
-        mark = getattr(error, "problem_mark", None)
-        if mark is not None:
-            where = f" at line {mark.line + 1}, column {mark.column + 1}"
-        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
-        raise ModelFormatError(f"{file}: invalid YAML{where}: {problem}") from None
+def load_yaml(
+    file: str, data: bytes, limits: ModelLimits = DEFAULT_LIMITS, budget: NodeBudget | None = None
+) -> Fields:
+    """Parse YAML bytes safely within limits (see yaml_guard); the top level must be a mapping."""
+    top = load_document(file, data, limits, budget)
     if not isinstance(top, dict):
-        got = "an empty document" if top is None else _type_name(top)
+        got = "an empty document" if top is None else type_name(top)
         raise ModelFormatError(f"{file}: the top level must be a mapping, got {got}")
     return Fields(file, top)
 
 
 _MISSING = object()
+T = TypeVar("T")
 
 
 class Fields:
@@ -128,7 +117,7 @@ class Fields:
 
     def error(self, key: str, message: str) -> ModelFormatError:
         """A ModelFormatError about field key."""
-        return ModelFormatError(f"{self.file}: field '{self.path(key)}' {message}")
+        return ModelFormatError(f"{self.where(key)} {message}")
 
     def has(self, key: str) -> bool:
         """Whether key is present (even if null)."""
@@ -142,14 +131,17 @@ class Fields:
             raise ModelFormatError(f"{self.file}: required field '{self.path(key)}' is missing")
         return default
 
+    def where(self, key: str) -> str:
+        """'<file>: field '<path>'', how an error about key starts."""
+        return f"{self.file}: field '{self.path(key)}'"
+
     def text(self, key: str, *, allow_empty: bool = False, default: object = _MISSING) -> str:
-        """A string field."""
-        value = self.get(key, default)
-        if not isinstance(value, str):
-            raise self.error(key, f"must be a string, got {_type_name(value)}")
-        if not allow_empty and not value.strip():
-            raise self.error(key, "must not be empty")
-        return value
+        """A string field without control characters (tab and newline allowed)."""
+        return check_text(self.get(key, default), self.where(key), allow_empty=allow_empty)
+
+    def checked(self, key: str, check: Callable[[object, str], T]) -> T:
+        """Field key passed through one of moc.model.values' checks (e.g. check_time_s)."""
+        return check(self.get(key), self.where(key))
 
     def optional_text(self, key: str) -> str | None:
         """A string field that may be null or absent."""
@@ -158,83 +150,93 @@ class Fields:
         return self.text(key)
 
     def number(
-        self, key: str, *, min_value: float | None = None, default: object = _MISSING
+        self,
+        key: str,
+        *,
+        min_value: float | None = None,
+        max_value: float | None = None,
+        default: object = _MISSING,
     ) -> float:
-        """A finite int-or-float field."""
+        """A finite int-or-float field within [min_value, max_value]."""
         value = self.get(key, default)
-        return self._number(key, value, min_value)
+        return check_number(value, self.where(key), min_value=min_value, max_value=max_value)
 
-    def _number(self, key: str, value: object, min_value: float | None) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"must be a number, got {_show(value)}")
-        number = float(value)
-        if not math.isfinite(number):
-            raise self.error(key, f"must be finite, got {_show(value)}")
-        if min_value is not None and number < min_value:
-            raise self.error(key, f"must be >= {min_value!r}, got {_show(value)}")
-        return number
-
-    def integer(self, key: str, *, min_value: int | None = None, default: object = _MISSING) -> int:
-        """An integer field (bools are not integers here)."""
+    def integer(
+        self,
+        key: str,
+        *,
+        min_value: int | None = None,
+        max_value: int | None = None,
+        default: object = _MISSING,
+    ) -> int:
+        """An integer field (bools are not) within bounds, and always within 64 bits."""
         value = self.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"must be an integer, got {_show(value)}")
-        if min_value is not None and value < min_value:
-            raise self.error(key, f"must be >= {min_value}, got {value}")
-        return value
+        return check_integer(value, self.where(key), min_value=min_value, max_value=max_value)
 
-    def optional_integer(self, key: str, *, min_value: int | None = None) -> int | None:
+    def optional_integer(
+        self, key: str, *, min_value: int | None = None, max_value: int | None = None
+    ) -> int | None:
         """An integer field that may be null or absent."""
         if self.get(key, None) is None:
             return None
-        return self.integer(key, min_value=min_value)
+        return self.integer(key, min_value=min_value, max_value=max_value)
 
-    def numbers(self, key: str, length: int) -> list[float]:
-        """A list of exactly `length` finite numbers."""
+    def numbers(
+        self,
+        key: str,
+        length: int,
+        *,
+        min_value: float | None = None,
+        max_value: float | None = None,
+    ) -> list[float]:
+        """A list of exactly `length` finite numbers, each within [min_value, max_value]."""
         value = self.get(key)
         if not isinstance(value, list) or len(value) != length:
-            raise self.error(key, f"must be a list of {length} numbers, got {_show(value)}")
-        return [self._number(f"{key}[{i}]", item, None) for i, item in enumerate(value)]
+            raise self.error(key, f"must be a list of {length} numbers, got {show(value)}")
+        return [
+            check_number(item, self.where(f"{key}[{i}]"), min_value=min_value, max_value=max_value)
+            for i, item in enumerate(value)
+        ]
 
-    def integers(self, key: str, length: int, *, min_value: int | None = None) -> list[int]:
-        """A list of exactly `length` integers."""
+    def integers(
+        self, key: str, length: int, *, min_value: int | None = None, max_value: int | None = None
+    ) -> list[int]:
+        """A list of exactly `length` integers, each within bounds and 64 bits."""
         value = self.get(key)
         if (
             not isinstance(value, list)
             or len(value) != length
             or any(isinstance(v, bool) or not isinstance(v, int) for v in value)
         ):
-            raise self.error(key, f"must be a list of {length} integers, got {_show(value)}")
-        if min_value is not None and any(v < min_value for v in value):
-            raise self.error(key, f"must hold integers >= {min_value}, got {_show(value)}")
-        return list(value)
+            raise self.error(key, f"must be a list of {length} integers, got {show(value)}")
+        return [
+            check_integer(v, self.where(f"{key}[{i}]"), min_value=min_value, max_value=max_value)
+            for i, v in enumerate(value)
+        ]
 
     def texts(self, key: str, *, default: object = _MISSING) -> list[str]:
-        """A list of non-empty strings."""
+        """A list of non-empty strings without control characters."""
         value = self.get(key, default)
         if not isinstance(value, list):
-            raise self.error(key, f"must be a list of strings, got {_type_name(value)}")
-        for i, item in enumerate(value):
-            if not isinstance(item, str) or not item.strip():
-                raise self.error(f"{key}[{i}]", f"must be a non-empty string, got {_show(item)}")
-        return list(value)
+            raise self.error(key, f"must be a list of strings, got {type_name(value)}")
+        return [check_text(item, self.where(f"{key}[{i}]")) for i, item in enumerate(value)]
 
     def mapping(self, key: str, *, default: object = _MISSING) -> Fields:
         """A nested mapping field."""
         value = self.get(key, default)
         if not isinstance(value, dict):
-            raise self.error(key, f"must be a mapping, got {_type_name(value)}")
+            raise self.error(key, f"must be a mapping, got {type_name(value)}")
         return Fields(self.file, value, self.path(key))
 
     def items(self, key: str) -> list[Fields]:
         """A list of mappings, each read with path key[i]."""
         value = self.get(key)
         if not isinstance(value, list):
-            raise self.error(key, f"must be a list, got {_type_name(value)}")
+            raise self.error(key, f"must be a list, got {type_name(value)}")
         out = []
         for i, item in enumerate(value):
             if not isinstance(item, dict):
-                raise self.error(f"{key}[{i}]", f"must be a mapping, got {_type_name(item)}")
+                raise self.error(f"{key}[{i}]", f"must be a mapping, got {type_name(item)}")
             out.append(Fields(self.file, item, self.path(f"{key}[{i}]")))
         return out
 
@@ -244,7 +246,7 @@ class Fields:
             if not isinstance(key, str):
                 raise ModelFormatError(
                     f"{self.file}: field '{self.prefix or '<top>'}' has a non-string key "
-                    f"{_show(key)}"
+                    f"{show(key)}"
                 )
             yield key, value
 
@@ -252,32 +254,32 @@ class Fields:
         """A free-form mapping of JSON-like values."""
         value = self.get(key, default)
         if not isinstance(value, dict):
-            raise self.error(key, f"must be a mapping, got {_type_name(value)}")
-        checked = plain_value(value, f"{self.file}: field '{self.path(key)}'")
+            raise self.error(key, f"must be a mapping, got {type_name(value)}")
+        checked = plain_value(value, self.where(key))
         assert isinstance(checked, dict)
         return checked
 
     def timestamp(self, key: str) -> datetime:
-        """An ISO-8601 timestamp with a timezone (written as ...Z), returned in UTC."""
+        """An ISO-8601 time with a timezone (written as ...Z) from 1970 to 2199, in UTC."""
         value = self.get(key)
         if isinstance(value, str):
             try:
                 parsed = datetime.fromisoformat(value)
             except ValueError:
-                raise self.error(key, f"must be an ISO-8601 time, got {_show(value)}") from None
+                raise self.error(key, f"must be an ISO-8601 time, got {show(value)}") from None
         elif isinstance(value, datetime):
             parsed = value  # an unquoted YAML timestamp
         else:
-            raise self.error(key, f"must be an ISO-8601 time string, got {_show(value)}")
+            raise self.error(key, f"must be an ISO-8601 time string, got {show(value)}")
         if parsed.tzinfo is None or parsed.utcoffset() is None:
-            raise self.error(key, f"must include a timezone (e.g. a Z suffix), got {_show(value)}")
-        return parsed.astimezone(UTC)
+            raise self.error(key, f"must include a timezone (e.g. a Z suffix), got {show(value)}")
+        return as_utc(parsed, self.where(key))
 
     def pose(self, key: str) -> Pose:
-        """A Pose in to_dict form: position_m (3 numbers), quat_wxyz (4 numbers, non-zero)."""
+        """A Pose in to_dict form: position_m (3 numbers, metres), quat_wxyz (4, non-zero)."""
         sub = self.mapping(key)
-        position = sub.numbers("position_m", 3)
-        quat = sub.numbers("quat_wxyz", 4)
+        position = sub.numbers("position_m", 3, min_value=-MAX_DISTANCE_M, max_value=MAX_DISTANCE_M)
+        quat = sub.numbers("quat_wxyz", 4, min_value=-MAX_QUATERNION, max_value=MAX_QUATERNION)
         if float(np.linalg.norm(quat)) < 1e-9:
             raise sub.error("quat_wxyz", "must not be the zero quaternion")
         return Pose(position_m=np.array(position), quat_wxyz=np.array(quat))
@@ -286,7 +288,7 @@ class Fields:
         """A string field restricted to choices."""
         value = self.get(key)
         if value not in choices:
-            raise self.error(key, f"must be one of {', '.join(choices)}, got {_show(value)}")
+            raise self.error(key, f"must be one of {', '.join(choices)}, got {show(value)}")
         assert isinstance(value, str)
         return value
 

@@ -28,6 +28,14 @@ from moc.model.fields import (
     pose_dict,
     sorted_plain,
 )
+from moc.model.guard import (
+    MODEL_YAML,
+    ModelReader,
+    check_file_count,
+    read_indexed,
+    read_model_yaml,
+)
+from moc.model.limits import DEFAULT_LIMITS, ModelLimits
 from moc.model.schema import (
     CONTINUOUS_SYMMETRY,
     FORMAT_VERSION,
@@ -51,9 +59,22 @@ from moc.model.schema import (
     RegistrationCrop,
     check_model_id,
 )
+from moc.model.values import (
+    MAX_COUNT,
+    MAX_DISTANCE_M,
+    MAX_FOCAL_PX,
+    MAX_IMAGE_PX,
+    check_angle_rad,
+    check_count,
+    check_distance_m,
+    check_dtype,
+    check_scale_m,
+    check_score,
+    check_time_s,
+)
+from moc.model.yaml_guard import NodeBudget
 from moc.types import CameraIntrinsics
 
-MODEL_YAML = "model.yaml"
 CROPS_YAML = "crops/crops.yaml"
 REGISTRATION_YAML = "registration/registration.yaml"
 GRASPS_YAML = "grasps.yaml"
@@ -346,7 +367,8 @@ def _parse_version(top: Fields) -> str:
             f"must be a string 'MAJOR.MINOR' (quote it, e.g. '{FORMAT_VERSION}'), got {version!r}",
         )
     parts = version.split(".")
-    if len(parts) != 2 or not all(p.isdigit() and p.isascii() for p in parts):
+    # At most 9 digits a part: int() of thousands of digits raises ValueError, not a refusal.
+    if len(parts) != 2 or not all(p.isdigit() and p.isascii() and len(p) <= 9 for p in parts):
         raise top.error("format_version", f"must look like 'MAJOR.MINOR', got {version!r}")
     major = int(parts[0])
     if major != SUPPORTED_MAJOR:
@@ -358,8 +380,9 @@ def _parse_version(top: Fields) -> str:
     return version
 
 
-def _parse_index(top: Fields) -> dict[str, tuple[str, int]]:
+def _parse_index(top: Fields, limits: ModelLimits) -> dict[str, tuple[str, int]]:
     index_fields = top.mapping("files")
+    check_file_count(len(index_fields.data) + 1, f"{MODEL_YAML}: field 'files'", limits)
     index: dict[str, tuple[str, int]] = {}
     for rel, _ in index_fields.entries():
         mf.check_relative_path(rel, f"{MODEL_YAML}: field 'files'")
@@ -375,13 +398,16 @@ def _parse_index(top: Fields) -> dict[str, tuple[str, int]]:
 
 def _parse_metadata(top: Fields) -> ModelMetadata:
     intr = top.mapping("intrinsics")
+    side = {"min_value": 1, "max_value": MAX_IMAGE_PX}
+    focal = {"min_value": 0.0, "max_value": MAX_FOCAL_PX}
+    centre = {"min_value": -MAX_FOCAL_PX, "max_value": MAX_FOCAL_PX}
     intrinsics = CameraIntrinsics(
-        width_px=intr.integer("width_px", min_value=1),
-        height_px=intr.integer("height_px", min_value=1),
-        fx_px=intr.number("fx_px", min_value=0.0),
-        fy_px=intr.number("fy_px", min_value=0.0),
-        cx_px=intr.number("cx_px"),
-        cy_px=intr.number("cy_px"),
+        width_px=intr.integer("width_px", **side),
+        height_px=intr.integer("height_px", **side),
+        fx_px=intr.number("fx_px", **focal),
+        fy_px=intr.number("fy_px", **focal),
+        cx_px=intr.number("cx_px", **centre),
+        cy_px=intr.number("cy_px", **centre),
     )
     model_id = top.text("id")
     supersedes = top.optional_text("supersedes")
@@ -397,8 +423,8 @@ def _parse_metadata(top: Fields) -> ModelMetadata:
         phases.append(
             PhaseTime(
                 phase=phase,
-                robot_time_s=entry.number("robot_time_s", min_value=0.0),
-                human_time_s=entry.number("human_time_s", min_value=0.0),
+                robot_time_s=entry.checked("robot_time_s", check_time_s),
+                human_time_s=entry.checked("human_time_s", check_time_s),
             )
         )
     with in_file(MODEL_YAML):
@@ -418,48 +444,10 @@ def _parse_metadata(top: Fields) -> ModelMetadata:
         )
 
 
-class _Reader:
-    """The verified bytes of a folder and which of them the section YAMLs have claimed."""
-
-    def __init__(self, contents: dict[str, bytes]) -> None:
-        self.contents = contents
-        self.claimed: set[str] = set()
-
-    def yaml(self, rel: str) -> Fields:
-        self.claimed.add(rel)
-        return load_yaml(rel, self.contents[rel])
-
-    def require(self, rel: str) -> None:
-        if rel not in self.contents:
-            raise ModelFormatError(
-                f"{rel}: required file is missing (not in the {MODEL_YAML} file index)"
-            )
-
-    def file(self, entry: Fields, key: str) -> tuple[str, bytes]:
-        rel = entry.get(key)
-        mf.check_relative_path(rel, f"{entry.file}: field '{entry.path(key)}'")
-        if rel not in self.contents:
-            raise entry.error(key, f"names {rel!r}, which is not in the {MODEL_YAML} file index")
-        if rel in self.claimed:
-            raise entry.error(key, f"names {rel!r}, which another entry already uses")
-        self.claimed.add(rel)
-        return rel, self.contents[rel]
-
-    def image(self, entry: Fields) -> Any:
-        rel, data = self.file(entry, "file")
-        width = entry.integer("width_px", min_value=1)
-        height = entry.integer("height_px", min_value=1)
-        rgb = mf.decode_png(data, rel, channels=3)
-        if rgb.shape[:2] != (height, width):
-            raise ModelFormatError(
-                f"{rel}: image is {rgb.shape[1]}x{rgb.shape[0]} px but {entry.file} field "
-                f"'{entry.prefix}' says {width}x{height} px"
-            )
-        return rgb
-
-
-def _parse_crops(reader: _Reader) -> tuple[Crop, ...]:
+def _parse_crops(reader: ModelReader) -> tuple[Crop, ...]:
     reader.require(CROPS_YAML)
+    corner = {"min_value": -MAX_IMAGE_PX, "max_value": MAX_IMAGE_PX}
+    side = {"min_value": 1, "max_value": MAX_IMAGE_PX}
     crops = []
     for entry in reader.yaml(CROPS_YAML).items("crops"):
         rgb = reader.image(entry)
@@ -470,12 +458,12 @@ def _parse_crops(reader: _Reader) -> tuple[Crop, ...]:
                     rgb=rgb,
                     table_T_camera=entry.pose("table_T_camera"),
                     bbox_px=BoundingBox(
-                        x_px=box.integer("x_px"),
-                        y_px=box.integer("y_px"),
-                        width_px=box.integer("width_px", min_value=1),
-                        height_px=box.integer("height_px", min_value=1),
+                        x_px=box.integer("x_px", **corner),
+                        y_px=box.integer("y_px", **corner),
+                        width_px=box.integer("width_px", **side),
+                        height_px=box.integer("height_px", **side),
                     ),
-                    robot_time_s=entry.number("robot_time_s", min_value=0.0),
+                    robot_time_s=entry.checked("robot_time_s", check_time_s),
                 )
             )
     return tuple(crops)
@@ -506,19 +494,17 @@ def _parse_symmetry(entry: Fields) -> int:
     return value
 
 
-def _parse_registration(reader: _Reader) -> tuple[RegistrationCrop, ...]:
+def _parse_registration(reader: ModelReader) -> tuple[RegistrationCrop, ...]:
     reader.require(REGISTRATION_YAML)
     out = []
     for entry in reader.yaml(REGISTRATION_YAML).items("registration"):
         rgb = reader.image(entry)
-        m_per_px = entry.number("m_per_px")
-        if m_per_px <= 0.0:
-            raise entry.error("m_per_px", f"must be > 0, got {m_per_px!r}")
+        m_per_px = entry.checked("m_per_px", check_scale_m)
         with in_file(REGISTRATION_YAML):
             out.append(
                 RegistrationCrop(
                     rgb=rgb,
-                    height_m=entry.number("height_m"),
+                    height_m=entry.checked("height_m", check_distance_m),
                     table_T_camera=entry.pose("table_T_camera"),
                     m_per_px=m_per_px,
                     rotational_symmetry=_parse_symmetry(entry),
@@ -527,7 +513,7 @@ def _parse_registration(reader: _Reader) -> tuple[RegistrationCrop, ...]:
     return tuple(out)
 
 
-def _section_files_without_yaml(reader: _Reader, folder: str, yaml_rel: str) -> None:
+def _section_files_without_yaml(reader: ModelReader, folder: str, yaml_rel: str) -> None:
     if yaml_rel in reader.contents:
         return
     strays = sorted(rel for rel in reader.contents if rel.startswith(f"{folder}/"))
@@ -535,33 +521,31 @@ def _section_files_without_yaml(reader: _Reader, folder: str, yaml_rel: str) -> 
         raise ModelFormatError(f"{strays[0]}: {folder} files are present but {yaml_rel} is missing")
 
 
-def _parse_depth(reader: _Reader) -> DepthData | None:
+def _parse_depth(reader: ModelReader) -> DepthData | None:
     _section_files_without_yaml(reader, "depth", DEPTH_YAML)
     if DEPTH_YAML not in reader.contents:
         return None
     spec = reader.yaml(DEPTH_YAML)
-    shape = spec.integers("shape", 2, min_value=1)
-    cell_m = spec.number("cell_m")
-    if cell_m <= 0.0:
-        raise spec.error("cell_m", f"must be > 0, got {cell_m!r}")
-    origin = spec.numbers("origin_xy_m", 2)
-    point_count = spec.integer("point_count", min_value=0)
+    shape = spec.integers("shape", 2, min_value=1, max_value=MAX_IMAGE_PX)
+    cell_m = spec.checked("cell_m", check_scale_m)
+    origin = spec.numbers("origin_xy_m", 2, min_value=-MAX_DISTANCE_M, max_value=MAX_DISTANCE_M)
+    point_count = spec.integer("point_count", min_value=0, max_value=int(MAX_COUNT))
     for rel in (HEIGHTMAP_NPY, HEIGHTMAP_PNG, POINTCLOUD_PLY):
         reader.require(rel)
         reader.claimed.add(rel)
-    heightmap = mf.decode_npy(reader.contents[HEIGHTMAP_NPY], HEIGHTMAP_NPY, dtype="<f4", ndim=2)
+    heightmap = reader.npy(HEIGHTMAP_NPY, reader.contents[HEIGHTMAP_NPY], dtype="<f4", ndim=2)
     if list(heightmap.shape) != shape:
         raise ModelFormatError(
             f"{HEIGHTMAP_NPY}: shape is {list(heightmap.shape)} but {DEPTH_YAML} field 'shape' "
             f"says {shape}"
         )
-    picture = mf.decode_png(reader.contents[HEIGHTMAP_PNG], HEIGHTMAP_PNG, channels=1)
+    picture = reader.png(HEIGHTMAP_PNG, reader.contents[HEIGHTMAP_PNG], channels=1)
     if list(picture.shape) != shape:
         raise ModelFormatError(
             f"{HEIGHTMAP_PNG}: image is {picture.shape[1]}x{picture.shape[0]} px but "
             f"{DEPTH_YAML} field 'shape' says {shape[1]}x{shape[0]}"
         )
-    cloud = mf.decode_ply(reader.contents[POINTCLOUD_PLY], POINTCLOUD_PLY)
+    cloud = reader.ply(POINTCLOUD_PLY)
     if cloud.shape[0] != point_count:
         raise ModelFormatError(
             f"{POINTCLOUD_PLY}: holds {cloud.shape[0]} points but {DEPTH_YAML} field "
@@ -580,7 +564,7 @@ def _finger_gap(entry: Fields) -> tuple[float, float] | None:
     """A proposal's optional finger_gap_m: [closed, open] metres, closed < open."""
     if entry.get("finger_gap_m", None) is None:
         return None
-    closed, opened = entry.numbers("finger_gap_m", 2)
+    closed, opened = entry.numbers("finger_gap_m", 2, min_value=0.0, max_value=MAX_DISTANCE_M)
     if not 0.0 <= closed < opened:
         raise entry.error(
             "finger_gap_m",
@@ -589,17 +573,17 @@ def _finger_gap(entry: Fields) -> tuple[float, float] | None:
     return (closed, opened)
 
 
-def _parse_grasps(reader: _Reader) -> GraspData:
+def _parse_grasps(reader: ModelReader) -> GraspData:
     reader.require(GRASPS_YAML)
     spec = reader.yaml(GRASPS_YAML)
     proposals = tuple(
         GraspProposal(
-            x_m=p.number("x_m"),
-            y_m=p.number("y_m"),
-            theta_rad=p.number("theta_rad"),
-            score=p.number("score"),
-            prior_successes=p.number("prior_successes", min_value=0.0),
-            prior_failures=p.number("prior_failures", min_value=0.0),
+            x_m=p.checked("x_m", check_distance_m),
+            y_m=p.checked("y_m", check_distance_m),
+            theta_rad=p.checked("theta_rad", check_angle_rad),
+            score=p.checked("score", check_score),
+            prior_successes=p.checked("prior_successes", check_count),
+            prior_failures=p.checked("prior_failures", check_count),
             finger_gap_m=_finger_gap(p),
         )
         for p in spec.items("proposals")
@@ -616,7 +600,7 @@ def _parse_grasps(reader: _Reader) -> GraspData:
         GraspAttempt(
             grasp_index=index_of(a),
             outcome=a.choice("outcome", GRASP_OUTCOMES),
-            robot_time_s=a.number("robot_time_s", min_value=0.0),
+            robot_time_s=a.checked("robot_time_s", check_time_s),
             timestamp=a.timestamp("timestamp"),
             evidence=a.plain("evidence", default={}),
         )
@@ -630,8 +614,8 @@ def _parse_grasps(reader: _Reader) -> GraspData:
         estimates.append(
             GraspEstimate(
                 grasp_index=index_of(e),
-                successes=e.number("successes", min_value=0.0),
-                failures=e.number("failures", min_value=0.0),
+                successes=e.checked("successes", check_count),
+                failures=e.checked("failures", check_count),
                 mean=mean,
             )
         )
@@ -647,7 +631,7 @@ def _parse_grasps(reader: _Reader) -> GraspData:
         )
 
 
-def _parse_detector(reader: _Reader) -> DetectorCache | None:
+def _parse_detector(reader: ModelReader) -> DetectorCache | None:
     _section_files_without_yaml(reader, "detector", DETECTOR_YAML)
     if DETECTOR_YAML not in reader.contents:
         return None
@@ -659,17 +643,11 @@ def _parse_detector(reader: _Reader) -> DetectorCache | None:
             raise arrays_fields.error(name, f"name must match {NAME_RE.pattern}")
         entry = arrays_fields.mapping(name)
         rel, data = reader.file(entry, "file")
-        dtype_text = entry.text("dtype")
-        try:
-            dtype = np.dtype(dtype_text)
-        except TypeError:
-            raise entry.error("dtype", f"is not a numpy dtype: {dtype_text!r}") from None
-        if dtype.kind not in "biufc":
-            raise entry.error("dtype", f"must be a numeric dtype, got {dtype_text!r}")
+        dtype = entry.checked("dtype", check_dtype)
         shape_value = entry.get("shape")
         ndim = len(shape_value) if isinstance(shape_value, list) else -1
         shape = entry.integers("shape", max(ndim, 0), min_value=0)
-        array = mf.decode_npy(data, rel, dtype=dtype.str, ndim=len(shape))
+        array = reader.npy(rel, data, dtype=dtype.str, ndim=len(shape))
         if list(array.shape) != shape:
             raise ModelFormatError(
                 f"{rel}: shape is {list(array.shape)} but {DETECTOR_YAML} field "
@@ -685,25 +663,24 @@ def _names(paths: list[str]) -> str:
     return shown + (f" and {len(paths) - 3} more" if len(paths) > 3 else "")
 
 
-def _load(folder: Path | str) -> _Loaded:
+def _load(folder: Path | str, limits: ModelLimits) -> _Loaded:
     root = Path(folder)
     if not root.is_dir():
         raise ModelFormatError(f"{root}: not a model folder (no such directory)")
-    return _load_files(dict(mf.list_folder(root)), where=str(root))
+    listing = mf.list_folder(root, max_files=limits.max_files)
+    return _load_files(dict(listing), where=str(root), limits=limits)
 
 
-def _bytes_of(source: Path | bytes) -> bytes:
-    return source if isinstance(source, bytes) else source.read_bytes()
-
-
-def _load_files(on_disk: dict[str, Path | bytes], *, where: str) -> _Loaded:
+def _load_files(on_disk: dict[str, Path | bytes], *, where: str, limits: ModelLimits) -> _Loaded:
     """A model from its files (relative path -> file or its bytes), checked like a folder."""
+    check_file_count(len(on_disk), where, limits)
     if MODEL_YAML not in on_disk:
         raise ModelFormatError(f"{MODEL_YAML}: required file is missing in {where}")
-    top_bytes = _bytes_of(on_disk.pop(MODEL_YAML))
-    top = load_yaml(MODEL_YAML, top_bytes)
+    top_bytes = read_model_yaml(on_disk.pop(MODEL_YAML), limits)
+    yaml_nodes = NodeBudget(limits.max_model_yaml_nodes)
+    top = load_yaml(MODEL_YAML, top_bytes, limits, yaml_nodes)
     version = _parse_version(top)
-    index = _parse_index(top)
+    index = _parse_index(top, limits)
 
     missing = sorted(set(index) - set(on_disk))
     if missing:
@@ -719,12 +696,8 @@ def _load_files(on_disk: dict[str, Path | bytes], *, where: str) -> _Loaded:
         )
     contents: dict[str, bytes] = {}
     for rel in sorted(index):
-        data = _bytes_of(on_disk[rel])
         digest, size = index[rel]
-        if len(data) != size:
-            raise ModelFormatError(
-                f"{rel}: size mismatch: {MODEL_YAML} says {size} bytes, the file has {len(data)}"
-            )
+        data = read_indexed(on_disk[rel], rel, size)
         actual = mf.sha256_hex(data)
         if actual != digest:
             raise ModelFormatError(
@@ -733,7 +706,7 @@ def _load_files(on_disk: dict[str, Path | bytes], *, where: str) -> _Loaded:
         contents[rel] = data
 
     metadata = _parse_metadata(top)
-    reader = _Reader(contents)
+    reader = ModelReader(contents, limits, yaml_nodes)
     crops = _parse_crops(reader)
     registration = _parse_registration(reader)
     depth = _parse_depth(reader)
@@ -757,24 +730,33 @@ def _load_files(on_disk: dict[str, Path | bytes], *, where: str) -> _Loaded:
     )
 
 
-def read_model(folder: Path | str) -> ObjectModel:
-    """Read and fully validate a model folder; any problem is a ModelFormatError naming it."""
-    return _load(folder).model
+def read_model(folder: Path | str, *, limits: ModelLimits | None = None) -> ObjectModel:
+    """Read and fully validate a model folder; any problem is a ModelFormatError naming it.
+
+    limits (default DEFAULT_LIMITS) bounds what its files may make the reader parse, decode
+    or hold; a model beyond them is refused before the work.
+    """
+    return _load(folder, limits or DEFAULT_LIMITS).model
 
 
-def read_model_files(files: Mapping[str, bytes], *, where: str = "the files") -> ObjectModel:
+def read_model_files(
+    files: Mapping[str, bytes], *, where: str = "the files", limits: ModelLimits | None = None
+) -> ObjectModel:
     """Read and fully validate a model given as its files' bytes (relative path -> bytes).
 
-    The same checks as read_model, without a folder: a server validates an upload this way.
+    The same checks and limits as read_model, without a folder: a server validates an
+    upload this way.
     """
+    chosen = limits or DEFAULT_LIMITS
+    check_file_count(len(files), where, chosen)
     for rel in files:
         mf.check_relative_path(rel, where)
-    return _load_files(dict(files), where=where).model
+    return _load_files(dict(files), where=where, limits=chosen).model
 
 
-def validate_model(folder: Path | str) -> ModelSummary:
-    """Validate a model folder like read_model and summarise what it holds."""
-    loaded = _load(folder)
+def validate_model(folder: Path | str, *, limits: ModelLimits | None = None) -> ModelSummary:
+    """Validate a model folder like read_model (same limits) and summarise what it holds."""
+    loaded = _load(folder, limits or DEFAULT_LIMITS)
     model = loaded.model
     meta = model.metadata
     depth = model.depth

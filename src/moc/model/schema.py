@@ -2,20 +2,36 @@
 
 from __future__ import annotations
 
-import math
 import re
 import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TypeAlias
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from moc.errors import ModelFormatError
 from moc.geometry import Pose
+from moc.model.values import (
+    MAX_DISTANCE_M,
+    MAX_FOCAL_PX,
+    MAX_IMAGE_PX,
+    JsonValue,
+    as_utc,
+    check_angle_rad,
+    check_count,
+    check_distance_m,
+    check_integer,
+    check_number,
+    check_scale_m,
+    check_score,
+    check_text,
+    check_time_s,
+    plain_value,
+)
 from moc.types import CameraIntrinsics
 
 FORMAT_VERSION = "1.2"
@@ -29,8 +45,6 @@ MAX_SYMMETRY_ORDER = 360
 
 # Names become file names (detector arrays) or YAML keys (phases), so keep them portable.
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
-
-JsonValue: TypeAlias = bool | int | float | str | list["JsonValue"] | dict[str, "JsonValue"] | None
 
 # Poses go through text and Pose re-normalizes its quaternion, so allow a few ulps.
 POSE_TOLERANCE = 1e-12
@@ -55,27 +69,6 @@ def check_model_id(value: str, where: str) -> str:
     return value
 
 
-def plain_value(value: object, where: str) -> JsonValue:
-    """A JSON-like copy of value (null, bool, int, float, str, lists, string-keyed mappings)."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
-    if isinstance(value, list | tuple):
-        return [plain_value(item, f"{where}[{i}]") for i, item in enumerate(value)]
-    if isinstance(value, Mapping):
-        out: dict[str, JsonValue] = {}
-        for key, item in value.items():
-            if not isinstance(key, str):
-                raise ModelFormatError(f"{where}: mapping keys must be strings, got {key!r}")
-            out[key] = plain_value(item, f"{where}.{key}")
-        return out
-    raise ModelFormatError(
-        f"{where}: a {type(value).__name__} cannot be stored; use null, bool, int, float, "
-        "str, lists or mappings with string keys"
-    )
-
-
 def plain_mapping(value: Mapping[str, object], where: str) -> dict[str, JsonValue]:
     """A JSON-like dict copy of a string-keyed mapping."""
     if not isinstance(value, Mapping):
@@ -83,39 +76,6 @@ def plain_mapping(value: Mapping[str, object], where: str) -> dict[str, JsonValu
     out = plain_value(value, where)
     assert isinstance(out, dict)
     return out
-
-
-def as_utc(value: datetime, where: str) -> datetime:
-    """A timezone-aware datetime converted to UTC; naive datetimes are rejected."""
-    if not isinstance(value, datetime) or value.tzinfo is None or value.utcoffset() is None:
-        raise ModelFormatError(f"{where} must be a timezone-aware datetime (UTC), got {value!r}")
-    return value.astimezone(UTC)
-
-
-def _number(value: object, where: str, *, min_value: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ModelFormatError(f"{where} must be a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ModelFormatError(f"{where} must be finite, got {number!r}")
-    if min_value is not None and number < min_value:
-        raise ModelFormatError(f"{where} must be >= {min_value!r}, got {number!r}")
-    return number
-
-
-def _integer(value: object, where: str, *, min_value: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise ModelFormatError(f"{where} must be an integer, got {value!r}")
-    number = int(value)
-    if min_value is not None and number < min_value:
-        raise ModelFormatError(f"{where} must be >= {min_value}, got {number}")
-    return number
-
-
-def _text(value: object, where: str, *, allow_empty: bool = False) -> str:
-    if not isinstance(value, str) or (not allow_empty and not value.strip()):
-        raise ModelFormatError(f"{where} must be a non-empty string, got {value!r}")
-    return value
 
 
 def _set(obj: object, name: str, value: object) -> None:
@@ -168,6 +128,10 @@ def _check_rgb(rgb: object, where: str) -> NDArray[np.uint8]:
 def _check_pose(pose: object, where: str) -> Pose:
     if not isinstance(pose, Pose):
         raise ModelFormatError(f"{where} must be a moc.geometry.Pose, got {_describe(pose)}")
+    if not bool(np.all(np.abs(pose.position_m) <= MAX_DISTANCE_M)):
+        raise ModelFormatError(
+            f"{where} must have its position within ±{MAX_DISTANCE_M} m, got {pose.position_m}"
+        )
     return pose
 
 
@@ -191,8 +155,8 @@ class PhaseTime:
                 f"phase name must match {NAME_RE.pattern} (letters, digits, _ and -), "
                 f"got {self.phase!r}"
             )
-        _set(self, "robot_time_s", _number(self.robot_time_s, "robot_time_s", min_value=0.0))
-        _set(self, "human_time_s", _number(self.human_time_s, "human_time_s", min_value=0.0))
+        for name in ("robot_time_s", "human_time_s"):
+            _set(self, name, check_time_s(getattr(self, name), name))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -216,10 +180,10 @@ class ModelMetadata:
         check_model_id(self.id, "id")
         if self.supersedes is not None:
             check_model_id(self.supersedes, "supersedes")
-        _text(self.name, "name")
-        _text(self.robot, "robot")
-        _text(self.site, "site")
-        _text(self.description, "description", allow_empty=True)
+        check_text(self.name, "name")
+        check_text(self.robot, "robot")
+        check_text(self.site, "site")
+        check_text(self.description, "description", allow_empty=True)
         if self.scan_kind not in SCAN_KINDS:
             raise ModelFormatError(
                 f"scan_kind must be one of {', '.join(SCAN_KINDS)}, got {self.scan_kind!r}"
@@ -232,7 +196,7 @@ class ModelMetadata:
         _set(self, "created", as_utc(self.created, "created"))
         tags = tuple(self.tags)
         for i, tag in enumerate(tags):
-            _text(tag, f"tags[{i}]")
+            check_text(tag, f"tags[{i}]")
         _set(self, "tags", tags)
         phases = tuple(self.phases)
         names = [p.phase for p in phases]
@@ -254,13 +218,19 @@ class ModelMetadata:
 
 def check_intrinsics(intrinsics: CameraIntrinsics) -> None:
     """Raise ModelFormatError unless the intrinsics are positive and finite."""
-    _integer(intrinsics.width_px, "intrinsics.width_px", min_value=1)
-    _integer(intrinsics.height_px, "intrinsics.height_px", min_value=1)
-    for name in ("fx_px", "fy_px"):
-        if _number(getattr(intrinsics, name), f"intrinsics.{name}") <= 0.0:
+    for name in ("width_px", "height_px"):
+        check_integer(
+            getattr(intrinsics, name), f"intrinsics.{name}", min_value=1, max_value=MAX_IMAGE_PX
+        )
+    for name in ("fx_px", "fy_px", "cx_px", "cy_px"):
+        value = check_number(
+            getattr(intrinsics, name),
+            f"intrinsics.{name}",
+            min_value=-MAX_FOCAL_PX,
+            max_value=MAX_FOCAL_PX,
+        )
+        if name in ("fx_px", "fy_px") and value <= 0.0:
             raise ModelFormatError(f"intrinsics.{name} must be > 0")
-    for name in ("cx_px", "cy_px"):
-        _number(getattr(intrinsics, name), f"intrinsics.{name}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -273,10 +243,14 @@ class BoundingBox:
     height_px: int
 
     def __post_init__(self) -> None:
-        _set(self, "x_px", _integer(self.x_px, "bbox_px.x_px"))
-        _set(self, "y_px", _integer(self.y_px, "bbox_px.y_px"))
-        _set(self, "width_px", _integer(self.width_px, "bbox_px.width_px", min_value=1))
-        _set(self, "height_px", _integer(self.height_px, "bbox_px.height_px", min_value=1))
+        for name in ("x_px", "y_px", "width_px", "height_px"):
+            low = -MAX_IMAGE_PX if name in ("x_px", "y_px") else 1
+            value = getattr(self, name)
+            _set(
+                self,
+                name,
+                check_integer(value, f"bbox_px.{name}", min_value=low, max_value=MAX_IMAGE_PX),
+            )
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -293,7 +267,7 @@ class Crop(_DeepEq):
         _check_pose(self.table_T_camera, "Crop.table_T_camera")
         if not isinstance(self.bbox_px, BoundingBox):
             raise ModelFormatError(f"Crop.bbox_px must be a BoundingBox, got {self.bbox_px!r}")
-        _set(self, "robot_time_s", _number(self.robot_time_s, "Crop.robot_time_s", min_value=0))
+        _set(self, "robot_time_s", check_time_s(self.robot_time_s, "Crop.robot_time_s"))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -312,11 +286,8 @@ class RegistrationCrop(_DeepEq):
     def __post_init__(self) -> None:
         _check_rgb(self.rgb, "RegistrationCrop.rgb")
         _check_pose(self.table_T_camera, "RegistrationCrop.table_T_camera")
-        _set(self, "height_m", _number(self.height_m, "RegistrationCrop.height_m"))
-        m_per_px = _number(self.m_per_px, "RegistrationCrop.m_per_px")
-        if m_per_px <= 0.0:
-            raise ModelFormatError(f"RegistrationCrop.m_per_px must be > 0, got {m_per_px!r}")
-        _set(self, "m_per_px", m_per_px)
+        _set(self, "height_m", check_distance_m(self.height_m, "RegistrationCrop.height_m"))
+        _set(self, "m_per_px", check_scale_m(self.m_per_px, "RegistrationCrop.m_per_px"))
         check_symmetry(self.rotational_symmetry, "RegistrationCrop.rotational_symmetry")
 
 
@@ -368,10 +339,7 @@ class DepthData(_DeepEq):
             raise ModelFormatError(
                 f"DepthData.pointcloud_m must be a float32 array (N, 3), got {_describe(cloud)}"
             )
-        cell_m = _number(self.cell_m, "DepthData.cell_m")
-        if cell_m <= 0.0:
-            raise ModelFormatError(f"DepthData.cell_m must be > 0, got {cell_m!r}")
-        _set(self, "cell_m", cell_m)
+        _set(self, "cell_m", check_scale_m(self.cell_m, "DepthData.cell_m"))
         origin = tuple(self.origin_xy_m)
         if len(origin) != 2:
             raise ModelFormatError(f"DepthData.origin_xy_m must be (x, y), got {origin!r}")
@@ -379,8 +347,8 @@ class DepthData(_DeepEq):
             self,
             "origin_xy_m",
             (
-                _number(origin[0], "DepthData.origin_xy_m[0]"),
-                _number(origin[1], "DepthData.origin_xy_m[1]"),
+                check_distance_m(origin[0], "DepthData.origin_xy_m[0]"),
+                check_distance_m(origin[1], "DepthData.origin_xy_m[1]"),
             ),
         )
 
@@ -400,16 +368,25 @@ class GraspProposal:
     finger_gap_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        for name in ("x_m", "y_m", "theta_rad", "score"):
-            _set(self, name, _number(getattr(self, name), f"GraspProposal.{name}"))
+        for name in ("x_m", "y_m"):
+            _set(self, name, check_distance_m(getattr(self, name), f"GraspProposal.{name}"))
+        _set(self, "theta_rad", check_angle_rad(self.theta_rad, "GraspProposal.theta_rad"))
+        _set(self, "score", check_score(self.score, "GraspProposal.score"))
         for name in ("prior_successes", "prior_failures"):
-            _set(self, name, _number(getattr(self, name), f"GraspProposal.{name}", min_value=0))
+            _set(self, name, check_count(getattr(self, name), f"GraspProposal.{name}"))
         if self.finger_gap_m is not None:
             gap = tuple(self.finger_gap_m)
             if len(gap) != 2:
                 raise ModelFormatError(f"GraspProposal.finger_gap_m must be 2 numbers, got {gap}")
-            closed = _number(gap[0], "GraspProposal.finger_gap_m[0]", min_value=0)
-            opened = _number(gap[1], "GraspProposal.finger_gap_m[1]", min_value=0)
+            closed, opened = (
+                check_number(
+                    gap[i],
+                    f"GraspProposal.finger_gap_m[{i}]",
+                    min_value=0,
+                    max_value=MAX_DISTANCE_M,
+                )
+                for i in (0, 1)
+            )
             if not closed < opened:
                 raise ModelFormatError(
                     "GraspProposal.finger_gap_m must be (closed, open) with closed < open, "
@@ -429,12 +406,12 @@ class GraspAttempt:
     evidence: Mapping[str, JsonValue] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        _set(self, "grasp_index", _integer(self.grasp_index, "grasp_index", min_value=0))
+        _set(self, "grasp_index", check_integer(self.grasp_index, "grasp_index", min_value=0))
         if self.outcome not in GRASP_OUTCOMES:
             raise ModelFormatError(
                 f"outcome must be one of {', '.join(GRASP_OUTCOMES)}, got {self.outcome!r}"
             )
-        _set(self, "robot_time_s", _number(self.robot_time_s, "robot_time_s", min_value=0.0))
+        _set(self, "robot_time_s", check_time_s(self.robot_time_s, "robot_time_s"))
         _set(self, "timestamp", as_utc(self.timestamp, "timestamp"))
         _set(self, "evidence", plain_mapping(self.evidence, "evidence"))
 
@@ -449,10 +426,10 @@ class GraspEstimate:
     mean: float
 
     def __post_init__(self) -> None:
-        _set(self, "grasp_index", _integer(self.grasp_index, "grasp_index", min_value=0))
-        _set(self, "successes", _number(self.successes, "successes", min_value=0.0))
-        _set(self, "failures", _number(self.failures, "failures", min_value=0.0))
-        mean = _number(self.mean, "mean")
+        _set(self, "grasp_index", check_integer(self.grasp_index, "grasp_index", min_value=0))
+        _set(self, "successes", check_count(self.successes, "successes"))
+        _set(self, "failures", check_count(self.failures, "failures"))
+        mean = check_number(self.mean, "mean")
         if not 0.0 <= mean <= 1.0:
             raise ModelFormatError(f"mean must be in [0, 1], got {mean!r}")
         _set(self, "mean", mean)
@@ -487,7 +464,7 @@ class GraspData:
         if len(set(indices)) != len(indices):
             raise ModelFormatError("estimates must have one entry per grasp_index at most")
         if self.chosen_index is not None:
-            chosen = _integer(self.chosen_index, "chosen_index", min_value=0)
+            chosen = check_integer(self.chosen_index, "chosen_index", min_value=0)
             if chosen >= count:
                 raise ModelFormatError(
                     f"chosen_index is {chosen} but there are only {count} proposals"
