@@ -27,23 +27,52 @@ from typing import Any
 from urllib.parse import quote, urlencode, urlsplit
 
 from moc.errors import ConfigError, MocError
-from moc.fileio import atomic_write_bytes, fsync_dir
+from moc.fileio import atomic_write_bytes
 from moc.model import validate_model
 from moc.model.files import list_folder
+from moc.model.limits import ModelLimits
+from moc.transfer import (
+    JSON_BODY_BYTES,
+    MODEL_BYTES,
+    Accept,
+    PullRecord,
+    Response,
+    ServerError,
+    StagedFile,
+    UntrustedResponseError,
+    asked_for,
+    byte_count,
+    check_record,
+    checked_record,
+    expect_fields,
+    make_parents,
+    move_into_place,
+    open_staged,
+    read_body,
+    read_reason,
+    reason_of,
+    remove_made,
+)
+
+__all__ = [
+    "Client",
+    "DrainResult",
+    "OfflineQueue",
+    "QueueEntry",
+    "RetryPolicy",
+    "ServerError",
+    "ServerUnavailableError",
+    "UntrustedResponseError",
+    "default_queue_dir",
+    "folder_manifest",
+]
 
 Progress = Callable[[str, int, int], None]
 RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
 CHUNK_BYTES = 8 * 1024 * 1024  # files above this go in resumable chunks
 BUNDLE_FILE_BYTES = 1024 * 1024  # files up to this size travel in bundles
 BUNDLE_FILES = 512  # at most this many files per bundle
-
-
-class ServerError(MocError):
-    """The server refused a request; status is its HTTP status, the message its reason."""
-
-    def __init__(self, message: str, *, status: int) -> None:
-        super().__init__(message)
-        self.status = status
+MAX_RESTARTS = 3  # a chunked file whose server offset goes back more often than this fails
 
 
 class ServerUnavailableError(MocError):
@@ -70,16 +99,6 @@ class RetryPolicy:
         for k in range(self.attempts - 1):
             base = min(self.max_backoff_s, self.backoff_s * 2**k)
             yield base * rng.uniform(1 - self.jitter, 1 + self.jitter)
-
-
-@dataclass(frozen=True)
-class _Response:
-    status: int
-    headers: Mapping[str, str]
-    body: bytes
-
-    def json(self) -> Any:
-        return json.loads(self.body.decode("utf-8")) if self.body else None
 
 
 def folder_manifest(folder: Path) -> list[dict[str, Any]]:
@@ -109,6 +128,8 @@ class Client:
         progress: Progress | None = None,
         chunk_bytes: int = CHUNK_BYTES,
         seed: int | None = None,
+        max_model_bytes: int = MODEL_BYTES,
+        max_json_bytes: int = JSON_BODY_BYTES,
     ) -> None:
         """A client of the server at server_url (http:// or https://)."""
         parts = urlsplit(server_url)
@@ -118,6 +139,8 @@ class Client:
             )
         if chunk_bytes < 1:
             raise ConfigError(f"chunk_bytes must be >= 1, got {chunk_bytes}")
+        if max_model_bytes < 1 or max_json_bytes < 1:
+            raise ConfigError("max_model_bytes and max_json_bytes must be >= 1")
         self.server_url = server_url.rstrip("/")
         self._scheme = parts.scheme
         self._host = parts.hostname
@@ -128,6 +151,8 @@ class Client:
         self.retry = retry or RetryPolicy()
         self.progress = progress
         self.chunk_bytes = chunk_bytes
+        self.max_model_bytes = max_model_bytes  # the most a pulled model's files may add up to
+        self.max_json_bytes = max_json_bytes  # the most a JSON answer may be
         self._rng = random.Random(seed)
         self._conn: http.client.HTTPConnection | None = None
 
@@ -155,20 +180,32 @@ class Client:
         return self._conn
 
     def _once(
-        self, method: str, target: str, body: bytes | None, headers: dict[str, str]
-    ) -> _Response:
+        self,
+        method: str,
+        target: str,
+        body: bytes | None,
+        headers: dict[str, str],
+        *,
+        accept: Accept,
+    ) -> Response:
         conn = self._connection()
         try:
             conn.request(method, target, body=body, headers=headers)
             raw = conn.getresponse()
-            data = raw.read()
-            response = _Response(raw.status, {k.lower(): v for k, v in raw.getheaders()}, data)
+            got = {k.lower(): v for k, v in raw.getheaders()}
+            if raw.status in accept.ok:
+                data = read_body(raw, cap=accept.cap, what=accept.what, sink=accept.sink)
+                whole = True
+            else:
+                data, whole = read_reason(raw)
         except BaseException:
+            # Whatever is left of a body (a refused one too) must not be read as the next
+            # answer on this connection: drop it.
             self.close()
             raise
-        if response.headers.get("connection", "").lower() == "close":
+        if not whole or got.get("connection", "").lower() == "close":
             self.close()
-        return response
+        return Response(raw.status, got, data, accept.what)
 
     def request(
         self,
@@ -180,9 +217,16 @@ class Client:
         query: Mapping[str, Any] | None = None,
         headers: Mapping[str, str] | None = None,
         ok: tuple[int, ...] = (200, 201),
-    ) -> _Response:
+        max_body_bytes: int | None = None,
+        sink: StagedFile | None = None,
+    ) -> Response:
         """One API request with retries; ServerError for a refusal, ServerUnavailableError when
-        the server cannot be reached after every retry."""
+        the server cannot be reached after every retry.
+
+        An accepted answer's body may be at most max_body_bytes (default max_json_bytes);
+        a longer one is an UntrustedResponseError, raised before the excess is read. With
+        sink, the body is streamed into it (restarted on a retry) instead of returned.
+        """
         send = {"Accept": "application/json", **(headers or {})}
         if self.token:
             send["Authorization"] = f"Bearer {self.token}"
@@ -193,14 +237,16 @@ class Client:
         if query:
             clean = {k: v for k, v in query.items() if v is not None}
             target += "?" + urlencode(clean)
+        cap = self.max_json_bytes if max_body_bytes is None else max_body_bytes
+        accept = Accept(ok=ok, cap=cap, what=f"{method} {path}", sink=sink)
         waits = self.retry.waits_s(self._rng)
         last = ""
         while True:
             try:
-                response = self._once(method, target, body, send)
+                response = self._once(method, target, body, send, accept=accept)
                 if response.status in ok:
                     return response
-                detail = _detail(response)
+                detail = reason_of(response)
                 if response.status not in RETRY_STATUSES:
                     raise ServerError(
                         f"{method} {path}: {response.status}: {detail}", status=response.status
@@ -226,22 +272,48 @@ class Client:
         root = Path(folder)
         summary = validate_model(root)
         manifest = folder_manifest(root)
-        opened = self.request(
-            "POST", "/api/v1/uploads", json_body={"model_id": summary.id, "files": manifest}
+        opened = self._open_upload(summary.id, manifest)
+        try:
+            return self._send_upload(root, opened, summary.id, manifest)
+        except ServerError as exc:
+            if exc.status != 404 or isinstance(exc, UntrustedResponseError):
+                raise
+        # The server no longer knows the upload: its garbage collector swept it (a long
+        # outage between two requests). Open it again, once, and send what it lacks now.
+        again = self._open_upload(summary.id, manifest)
+        return self._send_upload(root, again, summary.id, manifest)
+
+    def _open_upload(self, model_id: str, manifest: list[dict[str, Any]]) -> dict[str, Any]:
+        """The server's answer to opening (or resuming) an upload, checked for its fields."""
+        what = "POST /api/v1/uploads"
+        answer = self.request(
+            "POST", "/api/v1/uploads", json_body={"model_id": model_id, "files": manifest}
         ).json()
+        opened = expect_fields(answer, what, state=str)
+        if opened["state"] == "committed":
+            checked_record(expect_fields(opened, what, model=dict)["model"], what)
+            return opened
+        return expect_fields(opened, what, upload_id=str, missing=list)
+
+    def _send_upload(
+        self,
+        root: Path,
+        opened: dict[str, Any],
+        model_id: str,
+        manifest: list[dict[str, Any]],
+    ) -> dict[str, Any]:
+        """Send an opened upload's missing files and commit it; the model's record."""
         if opened["state"] == "committed":
             record: dict[str, Any] = opened["model"]
             return record
-        upload_id = opened["upload_id"]
-        missing = opened["missing"]
+        upload_id = quote(opened["upload_id"], safe="")
+        missing = asked_for(opened["missing"], manifest)
         total = sum(f["size_bytes"] for f in missing)
         done = 0
         self._report("upload", done, total)
         # Small files travel together (one request per bundle), the others one by one.
         small = [
-            e
-            for e in missing
-            if e["size_bytes"] <= BUNDLE_FILE_BYTES and not e.get("received_bytes")
+            e for e in missing if e["size_bytes"] <= BUNDLE_FILE_BYTES and not e["received_bytes"]
         ]
         large = [e for e in missing if e not in small]
         for entry in large:
@@ -253,34 +325,31 @@ class Client:
             # The last bundle also commits: a small model is then two requests in all.
             last = k == len(bundles) - 1
             answer = self._send_bundle(
-                upload_id, root, bundle, commit_as=(summary.id, manifest) if last else None
+                upload_id, root, bundle, commit_as=(model_id, manifest) if last else None
             )
             done += sum(e["size_bytes"] for e in bundle)
             self._report("upload", done, total)
             if last:
                 return answer
-        return self._commit(upload_id, summary.id, manifest)
+        return self._commit(upload_id, model_id, manifest)
 
     def _commit(
         self, upload_id: str, model_id: str, manifest: list[dict[str, Any]]
     ) -> dict[str, Any]:
+        what = f"POST /api/v1/uploads/{upload_id}/commit"
         try:
-            record: dict[str, Any] = self.request(
-                "POST", f"/api/v1/uploads/{upload_id}/commit"
-            ).json()
+            answer = self.request("POST", f"/api/v1/uploads/{upload_id}/commit").json()
         except ServerError as exc:
             return self._committed_after(exc, model_id, manifest)
-        return record
+        return checked_record(answer, what)
 
     def _committed_after(
         self, exc: ServerError, model_id: str, manifest: list[dict[str, Any]]
     ) -> dict[str, Any]:
         """The record of a commit whose answer was lost (a retry found no upload): or raise exc."""
-        if exc.status != 404:
+        if exc.status != 404 or isinstance(exc, UntrustedResponseError):
             raise exc
-        again = self.request(
-            "POST", "/api/v1/uploads", json_body={"model_id": model_id, "files": manifest}
-        ).json()
+        again = self._open_upload(model_id, manifest)
         if again["state"] != "committed":
             raise exc
         record: dict[str, Any] = again["model"]
@@ -302,8 +371,9 @@ class Client:
                 info.size = int(entry["size_bytes"])
                 with (root / entry["path"]).open("rb") as handle:
                     tar.addfile(info, handle)
+        what = f"POST /api/v1/uploads/{upload_id}/bundle"
         try:
-            answer: dict[str, Any] = self.request(
+            answer = self.request(
                 "POST",
                 f"/api/v1/uploads/{upload_id}/bundle",
                 body=buffer.getvalue(),
@@ -314,12 +384,12 @@ class Client:
             if commit_as is None:
                 raise
             return self._committed_after(exc, *commit_as)
-        return answer
+        return checked_record(answer, what) if commit_as else expect_fields(answer, what)
 
     def _send_file(self, upload_id: str, path: Path, entry: Mapping[str, Any]) -> None:
         url = f"/api/v1/uploads/{upload_id}/blobs/{entry['sha256']}"
         size = int(entry["size_bytes"])
-        if size <= self.chunk_bytes and not entry.get("received_bytes"):
+        if size <= self.chunk_bytes and not entry["received_bytes"]:
             self.request(
                 "PUT",
                 url,
@@ -327,7 +397,8 @@ class Client:
                 headers={"Content-Type": "application/octet-stream"},
             )
             return
-        offset = int(entry.get("received_bytes") or 0)
+        offset = int(entry["received_bytes"])
+        restarts = 0
         with path.open("rb") as handle:
             while offset < size:
                 handle.seek(offset)
@@ -348,87 +419,116 @@ class Client:
                     # A retried chunk may have landed before its answer was lost: ask where
                     # the server is and go on from there.
                     answer = self._received(upload_id, entry["sha256"])
-                if answer["complete"]:
+                if expect_fields(answer, f"PATCH {url}", complete=bool)["complete"]:
                     return
-                offset = int(answer["received_bytes"])
+                where = byte_count(
+                    answer.get("received_bytes") or 0, f"PATCH {url}: received_bytes", most=size
+                )
+                if where <= offset:
+                    # A server may lose a partial file once (swept after an outage), but one
+                    # that never moves on would keep this loop going for ever.
+                    restarts += 1
+                    if restarts > MAX_RESTARTS:
+                        raise UntrustedResponseError(
+                            f"{entry['path']}: the server's upload offset does not advance "
+                            f"(at {where} of {size} bytes)"
+                        )
+                offset = where
 
     def _received(self, upload_id: str, digest: str) -> dict[str, Any]:
-        status = self.request("GET", f"/api/v1/uploads/{upload_id}").json()
-        for entry in status["missing"]:
-            if entry["sha256"] == digest:
-                return {"complete": False, "received_bytes": entry["received_bytes"]}
+        what = f"GET /api/v1/uploads/{upload_id}"
+        answer = self.request("GET", f"/api/v1/uploads/{upload_id}").json()
+        for entry in expect_fields(answer, what, missing=list)["missing"]:
+            if isinstance(entry, dict) and entry.get("sha256") == digest:
+                return {"complete": False, "received_bytes": entry.get("received_bytes")}
         return {"complete": True, "received_bytes": None}
 
     def model(self, model_id: str) -> dict[str, Any]:
         """The server's record of a model version (files, versions, summary)."""
-        record: dict[str, Any] = self.request("GET", f"/api/v1/models/{quote(model_id)}").json()
-        return record
+        path = f"/api/v1/models/{quote(model_id, safe='')}"
+        answer = self.request("GET", path).json()
+        return expect_fields(answer, f"GET {path}", model_id=str, files=list)
 
     def pull(self, ident: str, out: Path | str, *, overwrite: bool = False) -> Path:
-        """Download a model version (or an object's latest) into out, checked and atomic."""
-        try:
-            record = self.model(ident)
-        except ServerError as exc:
-            if exc.status != 404:
-                raise
-            record = self.request("GET", f"/api/v1/objects/{quote(ident)}").json()
+        """Download a model version (or an object's latest) into out, checked and atomic.
+
+        Whatever the server answers, files are written only inside a new staging folder next
+        to out, which becomes out only once the record, every file and the model are checked.
+        A failed pull leaves nothing behind, and an existing out as it was.
+        """
         target = Path(out).absolute()
-        if target.exists() and not overwrite:
+        if os.path.lexists(target) and not overwrite:
             raise ConfigError(f"{target} already exists; choose another --out or overwrite it")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.pull-", dir=target.parent))
+        record = self._pull_record(ident)
+        made = make_parents(target.parent)
+        staging: Path | None = None
         try:
-            total = sum(int(f["size_bytes"]) for f in record["files"])
-            done = 0
-            self._report("download", done, total)
-            for entry in record["files"]:
-                response = self.request(
-                    "GET",
-                    f"/api/v1/models/{quote(record['model_id'])}/files/{quote(entry['path'])}",
-                    headers={"Accept": "*/*"},
+            staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.pull-", dir=target.parent))
+            self._download(record, staging)
+            summary = validate_model(staging)
+            if summary.id != record.model_id:
+                raise UntrustedResponseError(
+                    f"the server sent the files of model {summary.id} for {record.model_id}"
                 )
-                actual = hashlib.sha256(response.body).hexdigest()
-                if actual != entry["sha256"]:
-                    raise ServerError(
-                        f"{entry['path']}: downloaded sha256 {actual} is not {entry['sha256']}",
-                        status=502,
-                    )
-                file = staging / entry["path"]
-                file.parent.mkdir(parents=True, exist_ok=True)
-                file.write_bytes(response.body)
-                done += len(response.body)
-                self._report("download", done, total)
-            validate_model(staging)
-            if target.exists():
-                shutil.rmtree(target)
-            os.replace(staging, target)
-            fsync_dir(target.parent)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
+            move_into_place(staging, target)
+        except BaseException:
+            if staging is not None:
+                shutil.rmtree(staging, ignore_errors=True)
+            remove_made(made)
+            raise
         return target
+
+    def _pull_record(self, ident: str) -> PullRecord:
+        """The checked record of model version ident, or else of object ident's latest."""
+        limits = {"max_files": ModelLimits().max_files, "max_model_bytes": self.max_model_bytes}
+        try:
+            answer = self.request("GET", f"/api/v1/models/{quote(ident, safe='')}").json()
+            return check_record(answer, want=("model_id", ident), **limits)
+        except ServerError as exc:
+            if exc.status != 404 or isinstance(exc, UntrustedResponseError):
+                raise
+        answer = self.request("GET", f"/api/v1/objects/{quote(ident, safe='')}").json()
+        return check_record(answer, want=("object_id", ident), **limits)
+
+    def _download(self, record: PullRecord, staging: Path) -> None:
+        """Every file of a checked record into staging, each streamed, capped and verified."""
+        done = 0
+        self._report("download", done, record.total_bytes)
+        for entry in record.files:
+            with open_staged(staging, entry.path) as sink:
+                # The record's size is the cap: a server sending more is cut off, not hashed.
+                self.request(
+                    "GET",
+                    f"/api/v1/models/{record.model_id}/files/{quote(entry.path)}",
+                    headers={"Accept": "*/*"},
+                    max_body_bytes=entry.size_bytes,
+                    sink=sink,
+                )
+                sink.check(entry.sha256, entry.size_bytes)
+            done += entry.size_bytes
+            self._report("download", done, record.total_bytes)
 
     def search(self, query: str = "", **filters: Any) -> dict[str, Any]:
         """{items, next_cursor}: objects matching every word and filter, newest first."""
         params = {"q": query, **{k: _query_value(v) for k, v in filters.items()}}
-        found: dict[str, Any] = self.request("GET", "/api/v1/models", query=params).json()
-        return found
+        found = self.request("GET", "/api/v1/models", query=params).json()
+        return expect_fields(found, "GET /api/v1/models", items=list)
 
     def search_photo(self, image: bytes | Path | str, *, top: int = 10) -> dict[str, Any]:
         """{results}: objects ranked for a photo (PNG or JPEG bytes or file)."""
         data = image if isinstance(image, bytes) else Path(image).read_bytes()
-        found: dict[str, Any] = self.request(
+        found = self.request(
             "POST",
             "/api/v1/search/photo",
             body=data,
             query={"top": top},
             headers={"Content-Type": "application/octet-stream"},
         ).json()
-        return found
+        return expect_fields(found, "POST /api/v1/search/photo", results=list)
 
     def stats(self) -> dict[str, Any]:
         """Objects, versions, labs and robot time on the server."""
-        found: dict[str, Any] = self.request("GET", "/api/v1/stats").json()
-        return found
+        return expect_fields(self.request("GET", "/api/v1/stats").json(), "GET /api/v1/stats")
 
     def _report(self, phase: str, done: int, total: int) -> None:
         if self.progress is not None:
@@ -453,21 +553,6 @@ def _query_value(value: Any) -> Any:
     if isinstance(value, bool):
         return "true" if value else "false"
     return value
-
-
-def _detail(response: _Response) -> str:
-    try:
-        body = response.json()
-    except (ValueError, UnicodeDecodeError):
-        return response.body[:200].decode("utf-8", "replace")
-    if isinstance(body, dict) and "detail" in body:
-        detail = body["detail"]
-        if isinstance(detail, list):  # FastAPI's validation errors
-            return "; ".join(
-                f"{'.'.join(str(p) for p in d.get('loc', []))}: {d.get('msg', '')}" for d in detail
-            )
-        return str(detail)
-    return str(body)[:200]
 
 
 # ---------------------------------------------------------------------- offline queue

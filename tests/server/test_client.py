@@ -47,6 +47,11 @@ def test_push_pull_search_round_trip(server: ServerProcess, tmp_path: Path) -> N
         assert read_model(by_object) == model
         with pytest.raises(Exception, match="already exists"):
             client.pull(model.metadata.id, tmp_path / "pulled")
+        (tmp_path / "pulled" / "stale.txt").write_text("from before")
+        replaced = client.pull(model.metadata.id, tmp_path / "pulled", overwrite=True)
+        assert read_model(replaced) == model and not (replaced / "stale.txt").exists()
+        # Neither the staging folder nor the old folder set aside is left behind.
+        assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
         assert client.stats()["objects"] == 1
 
 
