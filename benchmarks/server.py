@@ -24,9 +24,12 @@
    and loaded with PhotoIndex.add_vectors over synthetic catalog rows), queried over HTTP
    with new views (object_view at a random yaw with pixel noise); top-1 = the best result is
    the object photographed. Baseline: Detector.predict on the same vectors in-process.
+4. Hostile: the catalogue of bad input of tests/server/hostile_cases.py at the review's sizes
+   against `moc serve` (benchmarks/server_hostile.py): statuses, the server's peak memory over
+   idle, what refused uploads leave once the collector ran.
 
     PYTHONPATH=src .venv/bin/python benchmarks/server.py [--quick] [--sizes 1e4,1e5]
-        [--parts search,ingest,photo] [--backends sqlite,postgresql]
+        [--parts search,ingest,photo,hostile] [--backends sqlite,postgresql]
 
 PostgreSQL: --pg-url names a database to connect to for administration (default the local
 `test` database); the benchmark creates its own databases (moc_bench_search,
@@ -65,6 +68,8 @@ from typing import Any
 
 import numpy as np
 
+from server_hostile import hostile_summary, print_hostile, run_hostile
+
 RESULTS = Path(__file__).resolve().parent / "results" / "server.json"
 SRC = Path(__file__).resolve().parent.parent / "src"
 PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
@@ -72,6 +77,7 @@ PG_DATABASES = {
     "search": "moc_bench_search",
     "ingest": "moc_bench_ingest",
     "photo": "moc_bench_photo",
+    "hostile": "moc_bench_hostile",
 }
 SEARCH_P99_TARGET_MS = 50.0
 INGEST_TARGET_MODELS_S = 50.0
@@ -664,8 +670,6 @@ class BulkLoader:
 # ---------------------------------------------------------------------- the server process
 def serve(data_dir: str, database_url: str, port: int, photo_vectors: str) -> None:
     """Run the object database server (the benchmark's subprocess) until terminated."""
-    import uvicorn
-
     from moc.server.app import ServerSettings, create_app
 
     settings = ServerSettings(data_dir=Path(data_dir), database_url=database_url or None)
@@ -677,8 +681,11 @@ def serve(data_dir: str, database_url: str, port: int, photo_vectors: str) -> No
             loaded["ids"].tolist(), loaded["seqs"].tolist(), loaded["vectors"], strict=True
         ):
             photos.add_vectors(str(object_id), int(seq), vectors)
-    # As `moc serve` runs it.
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", timeout_keep_alive=30)
+    # As `moc serve` runs it (its HTTP protocol, timeouts and connection limit).
+    from moc.server.app import SETTINGS_ENV
+    from moc.server.serve import run
+
+    run(settings, host="127.0.0.1", port=port, workers=1, app=app, settings_env=SETTINGS_ENV)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1677,6 +1684,8 @@ def print_tables(result: dict[str, Any]) -> None:
                 f"{run['latency']['p50_ms']:>7.1f} {run['latency']['p99_ms']:>7.1f} "
                 f"{run['detector_alone']['top1']:>10.3f} {run['detector_alone']['latency']['p50_ms']:>9.1f}"
             )
+    if result.get("hostile"):
+        print_hostile(result["hostile"])
     print("\nsummary:", json.dumps(result["summary"], indent=1))
 
 
@@ -1737,6 +1746,8 @@ def make_summary(result: dict[str, Any]) -> dict[str, Any]:
         summary[f"photo_indexing_{label}"] = (
             "uploaded" if "pushed" in run["indexing"] else "add_vectors"
         )
+    if result.get("hostile"):
+        summary.update(hostile_summary(result["hostile"]))
     p99 = summary.get("search_p99_ms_1e6_postgres")
     rate = summary.get("ingest_models_per_s")
     summary["targets"] = {
@@ -1746,13 +1757,67 @@ def make_summary(result: dict[str, Any]) -> dict[str, Any]:
         if summary["lost_models"] is None
         else summary["lost_models"] == 0 and summary["corrupted_models"] == 0,
     }
+    if result.get("hostile"):
+        runs = result["hostile"]
+        summary["targets"].update(
+            {
+                "hostile_at_least_100_kinds": all(r["kinds"] >= 100 for r in runs),
+                "hostile_no_5xx": all(r["server_errors_5xx"] == 0 for r in runs),
+                "hostile_every_kind_handled": all(not r["unhandled"] for r in runs),
+                "hostile_rss_within_bound": all(
+                    r["peak_rss_mib_over_idle"] <= summary["peak_rss_bound_mib_over_idle"]
+                    for r in runs
+                ),
+                "hostile_nothing_left_by_refused": all(
+                    r["left_after_collection"]["unreferenced_blob_bytes"]
+                    + r["left_after_collection"]["staged_bytes"]
+                    == 0
+                    for r in runs
+                ),
+            }
+        )
     return summary
+
+
+PARTS = ("search", "ingest", "photo", "hostile")
+
+
+def git_commit() -> str:
+    """The checkout's commit (with -dirty when files differ from it)."""
+
+    def git(*words: str) -> str:
+        return subprocess.run(
+            ["git", *words], capture_output=True, text=True, check=False, cwd=SRC.parent
+        ).stdout.strip()
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    return commit + ("-dirty" if git("status", "--porcelain", "--", "src", "benchmarks") else "")
+
+
+def merge_results(previous: dict[str, Any], out: dict[str, Any], ran: set[str]) -> dict[str, Any]:
+    """out with the parts not run now kept from previous; runs says which run gave which."""
+    merged = {**previous, **{k: v for k, v in out.items() if k not in PARTS}}
+    for part in PARTS:
+        if part in ran and part in out:
+            merged[part] = out[part]
+    runs = dict(previous.get("runs", {}))
+    for part in sorted(ran & set(PARTS)):
+        runs[part] = {
+            "commit": git_commit(),
+            "wall_time_s": out["wall_time_s"],
+            "command": "PYTHONPATH=src .venv/bin/python benchmarks/server.py "
+            + " ".join(sys.argv[1:]),
+            "machine": out["machine"],
+        }
+    merged["runs"] = runs
+    merged["summary"] = make_summary({p: merged[p] for p in PARTS if p in merged})
+    return merged
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the chosen parts, print tables, write benchmarks/results/server.json."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", default="search,ingest,photo")
+    parser.add_argument("--parts", default="search,ingest,photo,hostile")
     parser.add_argument("--backends", default="sqlite,postgresql")
     parser.add_argument("--sizes", default="1e4,1e5,1e6", help="search database sizes (objects)")
     parser.add_argument("--queries", type=int, default=300, help="searches per size")
@@ -1786,6 +1851,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="small sizes and counts (smoke run)")
     parser.add_argument("--keep", action="store_true", help="keep the data folders and databases")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--replace",
+        action="store_true",
+        help="write only this run's parts (default: keep the other parts' last results)",
+    )
     parser.add_argument("--serve", default="", help=argparse.SUPPRESS)
     parser.add_argument("--serve-port", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--serve-database-url", default="", help=argparse.SUPPRESS)
@@ -1823,6 +1893,17 @@ def main(argv: list[str] | None = None) -> int:
                     result["ingest"].append(run_ingest(args, backend, work, workers))
                     if backend == "postgresql" and not args.keep:
                         pg_drop(args.pg_url, PG_DATABASES["ingest"])
+        if "hostile" in parts:
+            result["hostile"] = []
+            for backend in backends:
+                url = None
+                if backend == "postgresql":
+                    url = pg_recreate(args.pg_url, PG_DATABASES["hostile"])
+                result["hostile"].append(
+                    run_hostile(backend, work, url, log=log, process_cpu_s=process_cpu_s)
+                )
+                if backend == "postgresql" and not args.keep:
+                    pg_drop(args.pg_url, PG_DATABASES["hostile"])
         if "photo" in parts:
             result["photo"] = []
             for count in photo_sizes:
@@ -1881,6 +1962,9 @@ def main(argv: list[str] | None = None) -> int:
         "wall_time_s": round(time.perf_counter() - wall0, 1),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.out.is_file() and not args.quick and not args.replace:
+        # Parts not run now keep their last measurement (named in runs).
+        out = merge_results(json.loads(args.out.read_text()), out, parts)
     args.out.write_text(json.dumps(out, indent=2, default=str) + "\n")
     print_tables(out)
     return 0

@@ -344,12 +344,24 @@ def _server_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _server_settings(args: argparse.Namespace) -> ServerSettings:
-    from moc.server.app import ServerSettings
+    from moc.server.policy import ServerLimits
+    from moc.server.settings import ServerSettings
 
     return ServerSettings(
         data_dir=args.data,
         database_url=args.database,
         public_reads=not getattr(args, "private", False),
+        limits=ServerLimits().with_settings(list(getattr(args, "limit", None) or [])),
+    )
+
+
+def _limit_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--limit",
+        action="append",
+        metavar="NAME=VALUE",
+        help="set one of the server's limits (repeatable), e.g. --limit max_request_bytes=1048576 "
+        "or --limit model.max_image_pixels=1048576; docs/server.md lists them",
     )
 
 
@@ -361,12 +373,12 @@ def _serve_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--workers", type=int, default=1, help="server processes (one per core for a busy server)"
     )
+    _limit_arg(parser)
 
 
 def _serve_run(args: argparse.Namespace) -> int:
-    import uvicorn
-
     from moc.server.app import SETTINGS_ENV, create_app
+    from moc.server.serve import run
 
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port must be 0..65535, got {args.port}")
@@ -381,23 +393,51 @@ def _serve_run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
-    common = {
-        "host": args.host,
-        "port": args.port,
-        "log_level": "warning",
-        "timeout_keep_alive": 30,
-    }
-    if args.workers == 1:
-        uvicorn.run(app, **common)
-        return 0
-    # Worker processes build their own app from the same settings (passed in the environment).
-    os.environ[SETTINGS_ENV] = settings.to_json()
-    uvicorn.run(
-        "moc.server.app:app_from_environment",
-        factory=True,
+    run(
+        settings,
+        host=args.host,
+        port=args.port,
         workers=args.workers,
-        **common,  # type: ignore[arg-type]
+        app=app,
+        settings_env=SETTINGS_ENV,
     )
+    return 0
+
+
+def _gc_args(parser: argparse.ArgumentParser) -> None:
+    _server_args(parser)
+    parser.add_argument(
+        "--grace-s",
+        type=float,
+        default=None,
+        help="collect only blobs untouched this long (default: the gc_grace_s limit, 1 h); "
+        "0 is safe only while no upload runs",
+    )
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    _limit_arg(parser)
+
+
+def _gc_run(args: argparse.Namespace) -> int:
+    from moc.server.blobs import BlobStore
+    from moc.server.catalog import Catalog
+    from moc.server.db import make_engine
+    from moc.server.gc import collect, describe
+
+    settings = _server_settings(args)
+    limits = settings.limits
+    grace = limits.gc_grace_s if args.grace_s is None else args.grace_s
+    if grace < 0:
+        raise ConfigError(f"--grace-s must be >= 0, got {grace}")
+    if not Path(settings.data_dir).is_dir():
+        raise ConfigError(f"no server data folder at {settings.data_dir} (--data)")
+    catalog = Catalog(make_engine(settings.resolved_database_url))
+    catalog.migrate()
+    store = BlobStore(Path(settings.data_dir) / "blobs", max_blob_bytes=limits.max_blob_bytes)
+    report = collect(catalog, store, grace_s=grace, stale_upload_s=limits.stale_upload_s)
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        print(f"moc serve gc: {describe(report)}")
     return 0
 
 
@@ -666,6 +706,13 @@ COMMANDS: tuple[Command, ...] = (
         run=_serve_run,
     ),
     Command(
+        words=("serve", "gc"),
+        help="collect garbage once: stale uploads and blobs no model references",
+        example="moc serve gc --data moc-data",
+        add_arguments=_gc_args,
+        run=_gc_run,
+    ),
+    Command(
         words=("token", "create"),
         help="create a lab's API token on the server's database (printed once)",
         example="moc token create --lab brown-h2r --data moc-data",
@@ -720,6 +767,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     top = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     groups: dict[str, argparse._SubParsersAction[argparse.ArgumentParser]] = {}
+    commands_by_word: dict[str, argparse.ArgumentParser] = {}
     for command in COMMANDS:
         epilog = f"example:\n  {command.example}"
         if len(command.words) == 1:
@@ -730,12 +778,16 @@ def build_parser() -> argparse.ArgumentParser:
                 epilog=epilog,
                 formatter_class=argparse.RawDescriptionHelpFormatter,
             )
+            commands_by_word[command.words[0]] = sub
         else:
             group_name, leaf = command.words
             if group_name not in groups:
-                group = top.add_parser(group_name, help=f"{group_name} commands")
+                # A word that is a command of its own (serve) takes optional subcommands
+                # (serve gc); any other group needs one.
+                own = commands_by_word.get(group_name)
+                group = own or top.add_parser(group_name, help=f"{group_name} commands")
                 groups[group_name] = group.add_subparsers(
-                    dest=f"{group_name}_command", metavar="SUBCOMMAND", required=True
+                    dest=f"{group_name}_command", metavar="SUBCOMMAND", required=own is None
                 )
             sub = groups[group_name].add_parser(
                 leaf,

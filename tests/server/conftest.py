@@ -8,9 +8,7 @@ reached, except under CI=true, where they fail: CI must not pass without them.
 from __future__ import annotations
 
 import hashlib
-import io
 import os
-import tarfile
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,9 +22,11 @@ from moc.model import ObjectModel
 from moc.server.app import ServerSettings, create_app
 from moc.server.examples import model_files
 from moc.server.local import free_port
+from tests.server.modelfiles import manifest_of, reindexed, tar_of
 
 POSTGRES_URL = os.environ.get("MOC_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test")
 BACKENDS = ("sqlite", "postgresql")
+__all__ = ["manifest_of", "reindexed", "tar_of"]
 
 
 def _postgres_admin() -> Any:
@@ -85,14 +85,6 @@ def token_for(api: TestClient, lab: str) -> str:
     return token
 
 
-def manifest_of(files: dict[str, bytes]) -> list[dict[str, Any]]:
-    """The upload manifest of a model's files."""
-    return [
-        {"path": p, "sha256": hashlib.sha256(b).hexdigest(), "size_bytes": len(b)}
-        for p, b in sorted(files.items())
-    ]
-
-
 def upload_files(api: TestClient, token: str, files: dict[str, bytes]) -> Any:
     """Upload a model's files one by one and commit; the commit response."""
     model_id = yaml.safe_load(files["model.yaml"])["id"]
@@ -124,32 +116,6 @@ def upload(api: TestClient, token: str, model: ObjectModel) -> dict[str, Any]:
     return record.get("model", record)
 
 
-def tar_of(files: dict[str, bytes], *, gz: bool = True, folder: str = "") -> bytes:
-    """A .tar(.gz) archive of files (under folder/ when given)."""
-    buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w:gz" if gz else "w") as tar:
-        for path, data in sorted(files.items()):
-            info = tarfile.TarInfo(f"{folder}/{path}" if folder else path)
-            info.size = len(data)
-            tar.addfile(info, io.BytesIO(data))
-    return buffer.getvalue()
-
-
-def reindexed(files: dict[str, bytes], **changes: bytes) -> dict[str, bytes]:
-    """files with some replaced and model.yaml's file index made to match them."""
-    out = {**files, **changes}
-    top = yaml.safe_load(out["model.yaml"])
-    for path, data in changes.items():
-        if path != "model.yaml":
-            top["files"][path] = {
-                "sha256": hashlib.sha256(data).hexdigest(),
-                "size_bytes": len(data),
-            }
-    if "model.yaml" not in changes:
-        out["model.yaml"] = yaml.safe_dump(top, sort_keys=False).encode()
-    return out
-
-
 class ServerProcess:
     """`moc serve` in a child process (so a test can SIGKILL it and start it again)."""
 
@@ -159,11 +125,13 @@ class ServerProcess:
         database_url: str | None = None,
         port: int | None = None,
         workers: int = 1,
+        extra_args: list[str] | None = None,
     ):
         """A server on data_dir (and database_url) at a free port; not started yet."""
         self.data_dir = data_dir
         self.database_url = database_url
         self.workers = workers
+        self.extra_args = list(extra_args or [])
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.process: Any = None
@@ -189,6 +157,7 @@ class ServerProcess:
             command += ["--database", self.database_url]
         if self.workers > 1:
             command += ["--workers", str(self.workers)]
+        command += self.extra_args
         self.process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

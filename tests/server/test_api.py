@@ -17,6 +17,7 @@ from fastapi.testclient import TestClient
 from moc.perception.detector import Detector
 from moc.server.app import ServerSettings, create_app
 from moc.server.examples import example_model, model_files, object_view
+from moc.server.policy import ServerLimits
 from tests.server.conftest import (
     auth,
     manifest_of,
@@ -440,7 +441,9 @@ def test_bad_photos_are_refused_with_a_reason(api: TestClient) -> None:
     huge = bytearray(png.tobytes())
     huge[16:24] = (60_000).to_bytes(4, "big") * 2
     refused = post(bytes(huge))
-    assert refused.status_code == 413 and "larger than 4096 px" in refused.json()["detail"]
+    assert (
+        refused.status_code == 413 and "over the 16777216-pixel limit" in refused.json()["detail"]
+    )
     _ok, tiny = cv2.imencode(".png", object_view(1, 0.0, size_px=64)[:8, :8])
     assert post(tiny.tobytes()).status_code == 400
     assert api.get("/healthz").json()["status"] == "ok"
@@ -487,7 +490,7 @@ BAD_ARCHIVES: list[tuple[str, Any, int, str]] = [
         "not a plain file",
     ),
     ("hidden name", lambda f: _evil_tar(".hidden"), 400, "must not start with '.'"),
-    ("archive bomb", lambda f: _gzip_bomb(), 413, "model limit"),
+    ("archive bomb", lambda f: _gzip_bomb(), 413, "byte file limit"),
     (
         "invalid YAML",
         lambda f: tar_of({**f, "model.yaml": b"id: [unclosed\n  - : :"}),
@@ -520,9 +523,9 @@ BAD_ARCHIVES: list[tuple[str, Any, int, str]] = [
     ),
     (
         "giant field",
-        lambda f: tar_of(_model_yaml_edit(f, name="x" * 5_000_000)),
+        lambda f: tar_of(_model_yaml_edit(f, name="x" * 300_000)),
         422,
-        "name has 5000000 characters, the limit is 200",
+        "name has 300000 characters, the limit is 200",
     ),
 ]
 
@@ -536,8 +539,9 @@ def test_bad_uploads_get_a_4xx_naming_the_problem(
     small = ServerSettings(
         data_dir=settings.data_dir,
         database_url=settings.database_url,
-        max_request_bytes=4 << 20,
-        max_model_bytes=16 << 20,
+        limits=ServerLimits(
+            max_request_bytes=4 << 20, max_model_bytes=16 << 20, max_blob_bytes=16 << 20
+        ),
     )
     with TestClient(create_app(small)) as api:
         token = token_for(api, "lab-a")

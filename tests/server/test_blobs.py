@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from moc.server import BlobStore, ChecksumMismatchError, StorageError, UploadTooLargeError
+from moc.server.staging import Staging
 
 
 def sha(data: bytes) -> str:
@@ -67,44 +68,62 @@ def test_missing_blob_is_named(tmp_path: Path) -> None:
 
 def test_an_interrupted_upload_resumes_from_its_offset(tmp_path: Path) -> None:
     data = np.random.default_rng(1).bytes(50_000)
-    first = BlobStore(tmp_path)
-    assert first.upload_offset("robot7-upload1") == 0
-    assert first.append("robot7-upload1", 0, data[:20_000]) == 20_000
+    digest = sha(data)
+    first = Staging(BlobStore(tmp_path))
+    assert first.received("robot7-upload1", digest) == 0
+    assert first.append("robot7-upload1", digest, 0, data[:20_000]) == 20_000
     # The connection drops; a new store (a restarted server) sees how far it got.
-    again = BlobStore(tmp_path)
-    offset = again.upload_offset("robot7-upload1")
+    again = Staging(BlobStore(tmp_path))
+    offset = again.received("robot7-upload1", digest)
     assert offset == 20_000
-    with pytest.raises(StorageError, match="at byte 20000, a chunk for byte 0"):
-        again.append("robot7-upload1", 0, data[:20_000])  # a resent old chunk
-    again.append("robot7-upload1", offset, data[offset:])
-    assert not again.exists(sha(data))  # not visible before it is finished
-    assert again.finish("robot7-upload1", sha256=sha(data)) == sha(data)
-    assert again.read(sha(data)) == data and leftovers(again) == []
+    with pytest.raises(StorageError, match="at byte 20000 of this file, a chunk for byte 0"):
+        again.append("robot7-upload1", digest, 0, data[:20_000])  # a resent old chunk
+    again.append("robot7-upload1", digest, offset, data[offset:])
+    assert again.finish("robot7-upload1", digest) == digest
+    # Finished, it waits in the upload's staging folder: not a stored blob before the commit.
+    assert not again.store.exists(digest)
+    assert again.source("robot7-upload1", digest) == again.pending_path("robot7-upload1", digest)
+    again.commit("robot7-upload1", [digest])
+    assert again.store.read(digest) == data and leftovers(again.store) == []
+    assert again.source(None, digest) == again.store.path(digest)
 
 
 def test_a_corrupted_upload_is_discarded(tmp_path: Path) -> None:
-    store = BlobStore(tmp_path, max_blob_bytes=100)
-    store.append("upload-abc", 0, b"corrupt bytes")
-    with pytest.raises(ChecksumMismatchError):
-        store.finish("upload-abc", sha256=sha(b"the real bytes"))
-    assert leftovers(store) == [] and store.upload_offset("upload-abc") == 0
+    staging = Staging(BlobStore(tmp_path, max_blob_bytes=100))
+    real = sha(b"the real bytes")
+    staging.append("upload-abc", real, 0, b"corrupt bytes")
+    with pytest.raises(ChecksumMismatchError, match="send the file again from byte 0"):
+        staging.finish("upload-abc", real)
+    assert leftovers(staging.store) == [] and staging.received("upload-abc", real) == 0
     with pytest.raises(UploadTooLargeError):
-        store.append("upload-big", 0, b"z" * 101)
-    with pytest.raises(StorageError, match="no upload upload-none in progress"):
-        store.finish("upload-none", sha256=sha(b""))
+        staging.append("upload-big", real, 0, b"z" * 101)
+    with pytest.raises(StorageError, match="of upload upload-none in progress"):
+        staging.finish("upload-none", sha(b""))
     for bad in ("../x", "short", "a" * 65, "has space!"):
         with pytest.raises(StorageError, match="upload id must be"):
-            store.upload_offset(bad)
+            staging.received(bad, real)
 
 
-def test_stale_uploads_are_swept(tmp_path: Path) -> None:
+def test_a_refused_upload_leaves_nothing(tmp_path: Path) -> None:
+    staging = Staging(BlobStore(tmp_path))
+    files = [(b"one", sha(b"one")), (b"two", sha(b"two"))]
+    staging.put("upload-refused", files)
+    staging.append("upload-refused", sha(b"three"), 0, b"thr")
+    assert staging.missing("upload-refused", [sha(b"one"), sha(b"three")]) == [sha(b"three")]
+    assert staging.discard("upload-refused") == 3 + 3 + 3
+    assert staging.bytes_held() == 0 and not staging.folder("upload-refused").exists()
+    assert list((staging.store.root / "sha256").iterdir()) == []
+
+
+def test_temporaries_of_cut_off_writes_are_swept(tmp_path: Path) -> None:
     store = BlobStore(tmp_path)
-    store.append("old-upload", 0, b"abandoned")
-    store.append("new-upload", 0, b"in progress")
-    old = store.root / "partial" / "old-upload.part"
+    old = store.root / "partial" / ".put.crashed.tmp"
+    new = store.root / "partial" / ".put.writing.tmp"
+    old.write_bytes(b"abandoned")
+    new.write_bytes(b"in progress")
     os.utime(old, (time.time() - 7200, time.time() - 7200))
-    assert store.sweep_partials(older_than_s=3600) == 1
-    assert store.upload_offset("old-upload") == 0 and store.upload_offset("new-upload") == 11
+    assert store.sweep_temporaries(before=time.time() - 3600) == 1
+    assert not old.exists() and new.exists()
 
 
 def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:

@@ -12,7 +12,7 @@ from moc.server import db
 from moc.server.catalog import Catalog
 from moc.server.db import MIGRATIONS, SCHEMA_VERSION, DatabaseError, make_engine, migrate
 from moc.server.examples import example_model, model_files
-from moc.server.ingest import check_manifest, describe_model
+from moc.server.ingest import UploadLimits, check_manifest, describe_model
 from tests.server.conftest import manifest_of
 
 
@@ -93,7 +93,8 @@ def test_the_planner_gives_the_same_answers_whichever_index_drives(backend_url: 
         files = model_files(model)
         info = describe_model(model, "1.2", sorted(files))
         manifest = check_manifest(
-            manifest_of(files), max_blob_bytes=1 << 30, max_model_bytes=1 << 30
+            manifest_of(files),
+            UploadLimits(max_files=4096, max_blob_bytes=1 << 30, max_model_bytes=1 << 30),
         )
         lab_record = labs[lab]
         assert lab_record is not None

@@ -426,7 +426,6 @@ def test_minimal_scan_without_attempts_has_no_height_map_or_grasp_table(site: Si
         ("/models/no-such-model", "no model 'no-such-model' on this server"),
         ("/models/" + "x" * 300, "no model '" + "x" * 64 + "' on this server"),
         ("/no/such/page", "There is no page at /no/such/page."),
-        ("/models/%00", "no model '\\x00' on this server"),
         ("/objects/a%2Fb", "There is no page at /objects/a/b."),
     ],
 )
@@ -434,6 +433,12 @@ def test_unknown_ids_are_404_pages(site: Site, url: str, message: str) -> None:
     page = get_page(site.client, url, status=404)
     assert text_of(page, "error-message") == message
     assert "<h1>Not found</h1>" in page
+
+
+def test_a_nul_in_a_page_path_is_a_400_page(site: Site) -> None:
+    page = get_page(site.client, "/models/%00", status=400)
+    assert "must not contain control characters" in text_of(page, "error-message")
+    assert "<h1>Bad request</h1>" in page
 
 
 def test_the_api_keeps_its_json_404s(site: Site) -> None:
@@ -463,7 +468,7 @@ def test_the_api_keeps_its_json_404s(site: Site) -> None:
         ({"since": "9999-12-31T23:00:00-12:00"}, "since is outside the calendar once in UTC"),
         ({"since": "0001-01-01T00:00:00+14:00"}, "since is outside the calendar once in UTC"),
         ({"cursor": "bm9wZQ"}, "cursor 'bm9wZQ' is not one this server gave out"),
-        ({"q": "mug\x00"}, "q must not contain control characters"),
+        ({"q": "mug\x00"}, "query parameters must not contain control characters"),
     ],
 )
 def test_bad_parameters_are_400_pages_naming_the_problem(
@@ -533,7 +538,7 @@ def test_pages_on_each_database_back_end(tmp_path: Path, backend_url: str) -> No
     assert text_of(page, "model-id") == second["model_id"]
     assert text_of(page, "grasp-attempts") == "0"
     # Odd input is refused before SQL sees it (PostgreSQL would fail on a NUL).
-    for url, status in (("/models/%00", 404), (f"/objects/{UNKNOWN}", 404), ("/?lab=%00", 400)):
+    for url, status in (("/models/%00", 400), (f"/objects/{UNKNOWN}", 404), ("/?lab=%00", 400)):
         get_page(client, url, status=status)
     assert card_ids(get_page(client, "/", since="9999-12-31")) == []
 

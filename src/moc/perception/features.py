@@ -20,6 +20,8 @@ objects many are plain white ceramic or brushed metal.
 
 from __future__ import annotations
 
+import threading
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -52,7 +54,7 @@ MIN_MASK_FRACTION = 0.05
 # Fewer masked keypoints than this and the mask is ignored (the crop's every keypoint counts).
 MIN_MASK_KEYPOINTS = 8
 
-_SIFT: cv2.SIFT | None = None
+_SIFT = threading.local()  # per-thread extractors (see _sift)
 
 
 def check_rgb(rgb: object, what: str = "image") -> NDArray[np.uint8]:
@@ -69,10 +71,13 @@ def check_rgb(rgb: object, what: str = "image") -> NDArray[np.uint8]:
 
 
 def _sift() -> cv2.SIFT:
-    global _SIFT
-    if _SIFT is None:
-        _SIFT = cv2.SIFT_create()  # type: ignore[attr-defined]  # missing from the stubs
-    return _SIFT
+    # One per thread: a server describes photos in several threads at once, and OpenCV
+    # does not promise that one extractor may compute in two threads together.
+    sift: cv2.SIFT | None = getattr(_SIFT, "extractor", None)
+    if sift is None:
+        sift = cv2.SIFT_create()  # type: ignore[attr-defined]  # missing from the stubs
+        _SIFT.extractor = sift
+    return sift
 
 
 def _grid(height_px: int, width_px: int, size_px: float, stride_px: float) -> NDArray[np.float64]:

@@ -2,22 +2,31 @@
 
 Layout under the root folder:
     sha256/ab/cd/<64 hex>   a stored blob (immutable; the name is its content's sha256)
-    partial/<upload id>     an upload in progress (appended to at a stated offset)
+    partial/                temporary files being written (and uploads' chunked files)
+    pending/<upload id>/    complete files of open uploads (moc.server.staging)
+    gc.lock                 held shared by code that relies on a blob staying, exclusively
+                            by the garbage collector while it deletes
 A blob becomes visible only by a rename after its bytes are on disk and their digest
-checked, so a crash leaves at most a partial upload, never a wrong or half-written blob.
-The same content stored twice is one file, which makes uploads idempotent; an upload that
-was cut off continues from the partial file's size (resumable).
+checked, so a crash leaves at most a temporary file, never a wrong or half-written blob.
+The same content stored twice is one file, which makes uploads idempotent.
+
+Blobs are collected when nothing references them (moc.server.gc). A blob's modification
+time is its lease: whoever relies on a stored blob without a database row naming it yet
+(an upload told "the server has this file already", a commit about to record it) touches
+it under the shared lock, and the collector deletes only blobs untouched for its grace
+period, re-checking that under the exclusive lock just before each delete.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import fcntl
 import hashlib
 import os
 import re
 import tempfile
-import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import BinaryIO
 
@@ -25,7 +34,6 @@ from moc.errors import MocError
 from moc.fileio import fsync_dir
 
 _DIGEST = re.compile(r"^[0-9a-f]{64}$")
-_UPLOAD_ID = re.compile(r"^[0-9A-Za-z_-]{8,64}$")
 _CHUNK = 1 << 20
 
 
@@ -85,6 +93,37 @@ class BlobStore:
         self.max_blob_bytes = max_blob_bytes
         (self.root / "sha256").mkdir(parents=True, exist_ok=True)
         (self.root / "partial").mkdir(parents=True, exist_ok=True)
+        self._lock_path = self.root / "gc.lock"
+        self._lock_path.touch(exist_ok=True)
+        self._folders: set[Path] = set()  # fan-out folders known to exist (at most 65,792)
+
+    # ------------------------------------------------------------------ the collector's lock
+    @contextlib.contextmanager
+    def lease_lock(self, *, exclusive: bool = False) -> Iterator[None]:
+        """Hold the store's lock: shared to rely on blobs staying, exclusive to delete them.
+
+        An flock on a file of the store, so it holds between threads (each call opens the
+        file anew) and between server processes alike.
+        """
+        with self._lock_path.open("rb") as handle:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+    def claim(self, digests: Iterable[str]) -> set[str]:
+        """The digests that are stored, each touched so the collector keeps it (its lease)."""
+        found: set[str] = set()
+        with self.lease_lock():
+            for digest in digests:
+                path = self.path(digest)
+                try:
+                    os.utime(path)
+                except FileNotFoundError:
+                    continue
+                found.add(digest)
+        return found
 
     # ------------------------------------------------------------------ reading
     def path(self, digest: str) -> Path:
@@ -161,8 +200,9 @@ class BlobStore:
             digests.append(actual)
         pending: dict[str, Path] = {}
         try:
+            already = self.claim(set(digests))
             for (data, _expected), digest in zip(items, digests, strict=True):
-                if digest in pending or self.path(digest).is_file():
+                if digest in pending or digest in already:
                     continue
                 fd, tmp_name = tempfile.mkstemp(
                     prefix=".put.", suffix=".tmp", dir=self.root / "partial"
@@ -201,76 +241,95 @@ class BlobStore:
         if expected is not None and actual != expected:
             raise ChecksumMismatchError(f"sha256 is {actual}, not the announced {expected}")
         target = self.path(actual)
-        if target.is_file():
-            return actual  # the same content is already stored
+        if self.claim([actual]):
+            return actual  # the same content is already stored (and now freshly leased)
         target.parent.mkdir(parents=True, exist_ok=True)
         os.replace(tmp, target)
         fsync_dir(target.parent)
         return actual
 
-    # ------------------------------------------------------------------ resumable uploads
-    def _partial(self, upload_id: str) -> Path:
-        if not isinstance(upload_id, str) or not _UPLOAD_ID.match(upload_id):
-            raise StorageError(
-                f"upload id must be 8-64 letters, digits, '-' or '_', got {upload_id!r:.80}"
-            )
-        return self.root / "partial" / f"{upload_id}.part"
+    def adopt(self, files: Sequence[tuple[Path, str]]) -> None:
+        """Move verified files (path, its sha256) into the store, durably; each is consumed.
 
-    def upload_offset(self, upload_id: str) -> int:
-        """How many bytes of an upload are stored so far (0 for a new one)."""
-        path = self._partial(upload_id)
-        return path.stat().st_size if path.is_file() else 0
-
-    def append(self, upload_id: str, offset: int, data: bytes) -> int:
-        """Append data to an upload at offset (which must be its current size); new size.
-
-        A client that lost its connection asks upload_offset and resends from there; a
-        chunk sent again at an old offset is refused rather than written twice.
+        The files' bytes reach the disk before any name in the store points at them, and the
+        names before this returns: two flushes for the lot. Content already stored is
+        leased again instead, and the duplicate file removed.
         """
-        path = self._partial(upload_id)
-        current = path.stat().st_size if path.is_file() else 0
-        if offset != current:
-            raise StorageError(
-                f"upload {upload_id} is at byte {current}, a chunk for byte {offset} does not fit"
-            )
-        if current + len(data) > self.max_blob_bytes:
-            raise UploadTooLargeError(
-                f"upload {upload_id} would exceed the {self.max_blob_bytes}-byte limit"
-            )
-        with path.open("ab") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        return current + len(data)
+        if not files:
+            return
+        self._flush(path for path, _ in files)
+        folders: set[Path] = set()
+        with self.lease_lock():
+            for source, digest in files:
+                target = self.path(digest)
+                try:
+                    os.utime(target)
+                    source.unlink(missing_ok=True)
+                    continue
+                except FileNotFoundError:
+                    pass
+                for folder in (target.parent.parent, target.parent):
+                    if folder not in self._folders and not folder.is_dir():
+                        folder.mkdir(exist_ok=True)
+                        folders.add(folder.parent)
+                    self._folders.add(folder)  # folders are never removed
+                try:
+                    os.replace(source, target)
+                except FileNotFoundError:
+                    if not target.is_file():  # a concurrent commit moved it in: fine if there
+                        raise StorageError(
+                            f"file for blob {digest} vanished before commit"
+                        ) from None
+                folders.add(target.parent)
+        self._flush(folders)
 
-    def finish(self, upload_id: str, *, sha256: str) -> str:
-        """Check a complete upload against its sha256 and store it as a blob; the digest.
+    # ------------------------------------------------------------------ collecting
+    def stored(self) -> Iterator[tuple[str, float, int]]:
+        """Every stored blob as (digest, modification time, size in bytes), in no order."""
+        for first in sorted(os.scandir(self.root / "sha256"), key=lambda e: e.name):
+            if not first.is_dir(follow_symlinks=False):
+                continue
+            for second in os.scandir(first.path):
+                if not second.is_dir(follow_symlinks=False):
+                    continue
+                for entry in os.scandir(second.path):
+                    if _DIGEST.match(entry.name) and entry.is_file(follow_symlinks=False):
+                        try:
+                            info = entry.stat(follow_symlinks=False)
+                        except FileNotFoundError:
+                            continue
+                        yield entry.name, info.st_mtime, info.st_size
 
-        On a mismatch the partial upload is discarded (ChecksumMismatchError): the client
-        must send it again from byte 0.
+    def delete_unleased(self, digests: Iterable[str], *, leased_after: float) -> tuple[int, int]:
+        """Delete these blobs unless touched at or after leased_after; (count, bytes) deleted.
+
+        Under the exclusive lock, so no one can lease a blob between its check and its delete.
+        The caller has made sure nothing references them.
         """
-        expected = check_digest(sha256)
-        path = self._partial(upload_id)
-        if not path.is_file():
-            raise StorageError(f"no upload {upload_id} in progress")
-        digest = hashlib.sha256()
-        with path.open("rb") as handle:
-            while block := handle.read(_CHUNK):
-                digest.update(block)
-        try:
-            return self._commit(path, digest.hexdigest(), expected)
-        finally:
-            path.unlink(missing_ok=True)
+        count = size = 0
+        with self.lease_lock(exclusive=True):
+            for digest in digests:
+                path = self.path(digest)
+                try:
+                    info = path.stat()
+                    if info.st_mtime >= leased_after:
+                        continue
+                    path.unlink()
+                except FileNotFoundError:
+                    continue
+                count += 1
+                size += info.st_size
+        return count, size
 
-    def sweep_partials(self, *, older_than_s: float) -> int:
-        """Delete uploads untouched for older_than_s seconds; how many were removed."""
-        cutoff = time.time() - older_than_s
+    def sweep_temporaries(self, *, before: float) -> int:
+        """Delete temporary files (of writes cut off by a crash) untouched since before; how many."""
+        cutoff = before
         removed = 0
-        for path in (self.root / "partial").iterdir():
+        for path in (self.root / "partial").glob(".put.*.tmp"):
             try:
                 if path.stat().st_mtime < cutoff:
                     path.unlink()
                     removed += 1
             except FileNotFoundError:
-                continue  # finished or swept concurrently
+                continue
         return removed

@@ -7,39 +7,27 @@ dicts.
 
 from __future__ import annotations
 
-import base64
-import hashlib
-import re
 import secrets
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import Engine, and_, delete, exists, func, or_, select, update
+from sqlalchemy import Engine, case, delete, func, select, update
 from sqlalchemy.engine import Connection
 from sqlalchemy.exc import IntegrityError
 
-from moc.errors import ConfigError
 from moc.server import db
-from moc.server.db import files, labs, objects, terms, tokens, uploads, versions
-from moc.server.ingest import FileEntry, RequestError, VersionInfo, terms_of
+from moc.server.db import files, labs, objects, terms, uploads, versions
+from moc.server.ingest import MAX_TERMS, FileEntry, RequestError, VersionInfo, terms_of
+from moc.server.labs import Lab, Tokens, check_lab_name
+from moc.server.search import MAX_PAGE, SearchQuery, search_rows
 
-LAB_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-TOKEN_PREFIX = "moc_"
-MAX_PAGE = 200
-MAX_QUERY_WORDS = 16
-PLAN_CAP = 20_000  # rows counted per candidate index when planning a search
-SORTABLE_FILTERS = ("lab", "robot", "scan_kind", "has_experiences", "since", "until")
+__all__ = ["MAX_PAGE", "Catalog", "Lab", "check_lab_name"]
 
 
-@dataclass(frozen=True, kw_only=True)
-class Lab:
-    """A lab that owns models, as identified by one of its tokens."""
-
-    id: int
-    name: str
+# The most robot or human time one stored version may add to the statistics (a century).
+MAX_TIME_S = 100 * 365 * 24 * 3600.0
 
 
 def _now() -> datetime:
@@ -49,37 +37,6 @@ def _now() -> datetime:
 def _iso(when: datetime) -> str:
     """A UTC time as records show it: ISO-8601 with a Z suffix."""
     return when.isoformat().replace("+00:00", "Z")
-
-
-def _token_digest(token: str) -> str:
-    return hashlib.sha256(token.encode("utf-8")).hexdigest()
-
-
-def check_lab_name(name: str) -> str:
-    """name if it is a valid lab name (letters, digits, '.', '_', '-'; up to 64)."""
-    if not isinstance(name, str) or not LAB_NAME.match(name):
-        raise ConfigError(
-            f"lab name must be 1-64 letters, digits, '.', '_' or '-' starting with a letter or "
-            f"digit, got {name!r:.80}"
-        )
-    return name
-
-
-def _encode_cursor(uploaded_at: datetime, seq: int) -> str:
-    raw = f"{uploaded_at.astimezone(UTC).isoformat()}|{seq}".encode()
-    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
-
-
-def _decode_cursor(cursor: str) -> tuple[datetime, int]:
-    try:
-        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
-        when, seq = raw.split("|")
-        stamp = datetime.fromisoformat(when)
-        if stamp.tzinfo is None:
-            raise ValueError("naive")
-        return stamp, int(seq)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise RequestError(f"cursor {cursor[:40]!r} is not one this server gave out") from exc
 
 
 class Catalog:
@@ -93,8 +50,7 @@ class Catalog:
         at once in this process.
         """
         self.engine = engine
-        self.token_cache_s = token_cache_s
-        self._tokens: dict[str, tuple[Lab, float]] = {}
+        self.tokens = Tokens(engine, cache_s=token_cache_s)
         self.stats_cache_s = 10.0
         self._stats: tuple[dict[str, Any], float] | None = None
 
@@ -110,60 +66,15 @@ class Catalog:
     # ------------------------------------------------------------------ labs and tokens
     def create_token(self, lab_name: str, *, label: str = "") -> str:
         """A new API token for lab_name (the lab is created if new); shown once, stored hashed."""
-        name = check_lab_name(lab_name)
-        token = TOKEN_PREFIX + secrets.token_urlsafe(32)
-        with db.write_transaction(self.engine) as conn:
-            lab_id = conn.execute(select(labs.c.id).where(labs.c.name == name)).scalar()
-            if lab_id is None:
-                lab_id = conn.execute(
-                    labs.insert().values(name=name, created_at=_now()).returning(labs.c.id)
-                ).scalar_one()
-            conn.execute(
-                tokens.insert().values(
-                    lab_id=lab_id,
-                    token_sha256=_token_digest(token),
-                    label=label[:200],
-                    created_at=_now(),
-                )
-            )
-        return token
+        return self.tokens.create(lab_name, label=label)
 
     def revoke_tokens(self, lab_name: str) -> int:
         """Revoke every token of a lab; how many were active."""
-        with db.write_transaction(self.engine) as conn:
-            lab_id = conn.execute(select(labs.c.id).where(labs.c.name == lab_name)).scalar()
-            if lab_id is None:
-                raise ConfigError(f"no lab named {lab_name!r}")
-            result = conn.execute(
-                update(tokens)
-                .where(tokens.c.lab_id == lab_id, tokens.c.revoked_at.is_(None))
-                .values(revoked_at=_now())
-            )
-            self._tokens.clear()
-            return int(result.rowcount)
+        return self.tokens.revoke(lab_name)
 
     def lab_for_token(self, token: str) -> Lab | None:
         """The lab a valid, unrevoked token belongs to; None otherwise."""
-        if not token.startswith(TOKEN_PREFIX) or len(token) > 200:
-            return None
-        digest = _token_digest(token)
-        now = time.monotonic()
-        cached = self._tokens.get(digest)
-        if cached is not None and cached[1] > now:
-            return cached[0]
-        with self.engine.connect() as conn:
-            row = conn.execute(
-                select(labs.c.id, labs.c.name)
-                .join(tokens, tokens.c.lab_id == labs.c.id)
-                .where(tokens.c.token_sha256 == digest, tokens.c.revoked_at.is_(None))
-            ).first()
-        if row is None:
-            return None
-        lab = Lab(id=row.id, name=row.name)
-        if len(self._tokens) > 10_000:
-            self._tokens.clear()
-        self._tokens[digest] = (lab, now + self.token_cache_s)
-        return lab
+        return self.tokens.lab_for(token)
 
     # ------------------------------------------------------------------ uploads
     def open_upload(
@@ -172,42 +83,76 @@ class Catalog:
         """Start (or resume) the upload of model_id by lab: {upload_id, state, model_id}.
 
         The same model id pushed again with the same files is 'committed' (nothing to do);
-        with different files it is a conflict: a model version is never overwritten.
+        with different files it is a conflict: a model version is never overwritten. A
+        version its lab deleted is pushed again like a new one, and restored at its commit.
         """
         listed = [e.to_dict() for e in manifest]
-        with db.write_transaction(self.engine) as conn:
-            existing = conn.execute(
-                select(versions.c.seq, versions.c.lab_id).where(versions.c.model_id == model_id)
-            ).first()
-            if existing is not None:
-                if existing.lab_id != lab.id:
-                    raise RequestError(f"model {model_id} was uploaded by another lab", status=409)
-                if self._files_of(conn, existing.seq) != listed:
+        for attempt in range(4):
+            try:
+                with db.write_transaction(self.engine) as conn:
+                    return self._open_upload(conn, lab, model_id, listed)
+            except IntegrityError:
+                # Clients opening the same new model at once: the loser finds the winner's row.
+                if attempt == 3:
                     raise RequestError(
-                        f"model {model_id} is already stored with other files; a model version "
-                        "is never overwritten (a re-scan gets a new id)",
-                        status=409,
-                    )
-                return {"upload_id": None, "state": "committed", "model_id": model_id}
-            row = conn.execute(
-                select(uploads.c.id).where(
-                    uploads.c.lab_id == lab.id, uploads.c.model_id == model_id
-                )
-            ).first()
-            if row is not None:
-                conn.execute(update(uploads).where(uploads.c.id == row.id).values(manifest=listed))
-                return {"upload_id": row.id, "state": "open", "model_id": model_id}
-            upload_id = secrets.token_hex(16)
-            conn.execute(
-                uploads.insert().values(
-                    id=upload_id,
-                    lab_id=lab.id,
-                    model_id=model_id,
-                    manifest=listed,
-                    created_at=_now(),
-                )
+                        f"model {model_id} is being opened by other requests; retry", status=503
+                    ) from None
+        raise AssertionError("unreachable")
+
+    def _open_upload(
+        self, conn: Connection, lab: Lab, model_id: str, listed: list[dict[str, Any]]
+    ) -> dict[str, Any]:
+        existing = conn.execute(
+            select(versions.c.seq, versions.c.lab_id, versions.c.deleted_at).where(
+                versions.c.model_id == model_id
             )
+        ).first()
+        if existing is not None:
+            self._check_same_version(conn, existing, lab, model_id, listed)
+            if existing.deleted_at is None:
+                return {"upload_id": None, "state": "committed", "model_id": model_id}
+        now = _now()
+        row = conn.execute(
+            select(uploads.c.id).where(uploads.c.lab_id == lab.id, uploads.c.model_id == model_id)
+        ).first()
+        if row is not None:
+            conn.execute(
+                update(uploads)
+                .where(uploads.c.id == row.id)
+                .values(manifest=listed, touched_at=now)
+            )
+            return {"upload_id": row.id, "state": "open", "model_id": model_id}
+        upload_id = secrets.token_hex(16)
+        conn.execute(
+            uploads.insert().values(
+                id=upload_id,
+                lab_id=lab.id,
+                model_id=model_id,
+                manifest=listed,
+                created_at=now,
+                touched_at=now,
+            )
+        )
         return {"upload_id": upload_id, "state": "open", "model_id": model_id}
+
+    def _check_same_version(
+        self, conn: Connection, existing: Any, lab: Lab, model_id: str, listed: list[dict[str, Any]]
+    ) -> None:
+        """409 unless an already stored (or deleted) model_id is lab's, with the same files."""
+        if existing.lab_id != lab.id:
+            raise RequestError(f"model {model_id} was uploaded by another lab", status=409)
+        if self._files_of(conn, existing.seq) != listed:
+            gone = " (a version since deleted)" if existing.deleted_at is not None else ""
+            raise RequestError(
+                f"model {model_id} is already stored{gone} with other files; a model version "
+                "is never overwritten (a re-scan gets a new id)",
+                status=409,
+            )
+
+    def abandon_upload(self, upload_id: str) -> None:
+        """Forget an upload (its model was refused): its files are then the collector's."""
+        with db.write_transaction(self.engine) as conn:
+            conn.execute(delete(uploads).where(uploads.c.id == upload_id))
 
     def get_upload(self, upload_id: str, lab: Lab) -> dict[str, Any]:
         """An open upload of lab: {upload_id, model_id, manifest (FileEntry tuple)}."""
@@ -241,7 +186,10 @@ class Catalog:
             except IntegrityError:
                 # Two commits raced for the same object version or model id: look again.
                 if attempt == 2:
-                    raise
+                    raise RequestError(
+                        f"model {info.model_id} is being committed by other requests; retry",
+                        status=503,
+                    ) from None
         if first:
             # Everything in a new object's record is known here: no read-back on the hot path.
             return self._first_record(seq, lab, info, listed, size, now)
@@ -311,15 +259,18 @@ class Catalog:
     ) -> tuple[int, bool]:
         """(seq of the version, whether it is the first version of a new object)."""
         existing = conn.execute(
-            select(versions.c.seq, versions.c.lab_id).where(versions.c.model_id == info.model_id)
+            select(
+                versions.c.seq,
+                versions.c.lab_id,
+                versions.c.deleted_at,
+                versions.c.object_id,
+                versions.c.version,
+            ).where(versions.c.model_id == info.model_id)
         ).first()
         if existing is not None:
-            if existing.lab_id != lab.id or self._files_of(conn, existing.seq) != listed:
-                raise RequestError(
-                    f"model {info.model_id} is already stored with other files or by another "
-                    "lab; a model version is never overwritten",
-                    status=409,
-                )
+            self._check_same_version(conn, existing, lab, info.model_id, listed)
+            if existing.deleted_at is not None:
+                self._restore(conn, existing)
             return int(existing.seq), False
         if info.supersedes is not None:
             previous = conn.execute(
@@ -400,6 +351,37 @@ class Catalog:
         )
         return int(seq), old_latest is None
 
+    def _restore(self, conn: Connection, version: Any) -> None:
+        """Undelete a version pushed again by its lab; latest again if no newer one is live."""
+        conn.execute(update(versions).where(versions.c.seq == version.seq).values(deleted_at=None))
+        latest_seq = conn.execute(
+            select(objects.c.latest_seq).where(objects.c.id == version.object_id).with_for_update()
+        ).scalar()
+        latest_version = None
+        if latest_seq is not None:
+            latest_version = conn.execute(
+                select(versions.c.version).where(versions.c.seq == latest_seq)
+            ).scalar()
+        if latest_version is not None and latest_version > version.version:
+            return
+        if latest_seq is not None:
+            conn.execute(
+                update(versions).where(versions.c.seq == latest_seq).values(is_latest=False)
+            )
+            conn.execute(delete(terms).where(terms.c.version_seq == latest_seq))
+        row = conn.execute(
+            select(versions.c.name, versions.c.tags, versions.c.uploaded_at).where(
+                versions.c.seq == version.seq
+            )
+        ).one()
+        conn.execute(update(versions).where(versions.c.seq == version.seq).values(is_latest=True))
+        self._index_terms(
+            conn, version.seq, terms_of(row.name, *row.tags)[:MAX_TERMS], row.uploaded_at
+        )
+        conn.execute(
+            update(objects).where(objects.c.id == version.object_id).values(latest_seq=version.seq)
+        )
+
     @staticmethod
     def _index_terms(conn: Connection, seq: int, words: list[str], uploaded_at: datetime) -> None:
         if words:
@@ -461,7 +443,9 @@ class Catalog:
 
     def get_version_by_seq(self, seq: int) -> dict[str, Any]:
         """Like get_version, by the version's sequence number."""
-        return self._get(versions.c.seq == seq, what=f"version #{seq}")
+        # Only reached for a seq just read from the catalog; a concurrent delete is a 404
+        # that names the object's state, never the internal number.
+        return self._get(versions.c.seq == seq, what="such version (it was just deleted)")
 
     def _get(self, where: Any, *, what: str) -> dict[str, Any]:
         with self.engine.connect() as conn:
@@ -550,125 +534,14 @@ class Catalog:
             raise RequestError(f"model {model_id[:64]!r} has no file {path[:200]!r}", status=404)
         return dict(row)
 
-    def search(
-        self,
-        *,
-        query: str = "",
-        lab: str | None = None,
-        robot: str | None = None,
-        scan_kind: str | None = None,
-        has_experiences: bool | None = None,
-        since: datetime | None = None,
-        until: datetime | None = None,
-        limit: int = 20,
-        cursor: str | None = None,
-    ) -> dict[str, Any]:
-        """The latest version of each object matching every word of query and every filter.
-
-        Newest upload first; {items, next_cursor}: pass next_cursor for the next page (keyset
-        pagination, so page 1000 costs what page 1 does).
-        """
-        if not 1 <= limit <= MAX_PAGE:
-            raise RequestError(f"limit must be 1..{MAX_PAGE}, got {limit}")
-        words = terms_of(query)
-        if len(words) > MAX_QUERY_WORDS:
-            raise RequestError(
-                f"a query may have at most {MAX_QUERY_WORDS} words, got {len(words)}"
-            )
+    def search(self, **filters: Any) -> dict[str, Any]:
+        """The latest version of each object matching every word and filter (SearchQuery's
+        fields), newest upload first; {items, next_cursor}: pass next_cursor for the next
+        page (keyset pagination, so page 1000 costs what page 1 does)."""
+        wanted = SearchQuery(**filters)
         with self.engine.connect() as conn:
-            lab_id = None
-            if lab is not None:
-                lab_id = conn.execute(select(labs.c.id).where(labs.c.name == lab)).scalar()
-                if lab_id is None:
-                    return {"items": [], "next_cursor": None}
-            stmt, key_time, key_seq = self._plan(conn, words, lab_id, robot)
-            stmt = stmt.where(versions.c.is_latest.is_(True), versions.c.deleted_at.is_(None))
-            if lab_id is not None:
-                stmt = stmt.where(versions.c.lab_id == lab_id)
-            if robot is not None:
-                stmt = stmt.where(versions.c.robot == robot)
-            if scan_kind is not None:
-                stmt = stmt.where(versions.c.scan_kind == scan_kind)
-            if has_experiences is not None:
-                stmt = stmt.where(
-                    versions.c.grasp_attempts > 0
-                    if has_experiences
-                    else versions.c.grasp_attempts == 0
-                )
-            if since is not None:
-                stmt = stmt.where(key_time >= since)
-            if until is not None:
-                stmt = stmt.where(key_time < until)
-            if cursor:
-                at, seq = _decode_cursor(cursor)
-                stmt = stmt.where(or_(key_time < at, and_(key_time == at, key_seq < seq)))
-            stmt = stmt.order_by(key_time.desc(), key_seq.desc()).limit(limit + 1)
-            rows = list(conn.execute(stmt).mappings())
-        items = [self._record(r) for r in rows[:limit]]
-        next_cursor = None
-        if len(rows) > limit:
-            last = rows[limit - 1]
-            next_cursor = _encode_cursor(last["uploaded_at"], int(last["seq"]))
-        return {"items": items, "next_cursor": next_cursor}
-
-    def _plan(
-        self, conn: Connection, words: list[str], lab_id: int | None, robot: str | None
-    ) -> tuple[Any, Any, Any]:
-        """The search's driving index: the rarest of its words, its lab and its robot.
-
-        Each candidate's rows are counted up to PLAN_CAP on its own index; the smallest
-        drives the walk newest-first (it already is in upload order) and every other
-        condition is a check on the rows it yields. A page then reads about page-size rows
-        divided by the other conditions' selectivity, never a common word's whole list.
-        """
-        counts: list[tuple[int, int, str]] = []  # (capped rows, order, candidate)
-        for k, word in enumerate(words):
-            inner = select(terms.c.version_seq).where(terms.c.term == word).limit(PLAN_CAP)
-            counts.append((self._count(conn, inner), k, f"word:{word}"))
-        if lab_id is not None:
-            inner = (
-                select(versions.c.seq)
-                .where(versions.c.lab_id == lab_id, versions.c.is_latest.is_(True))
-                .limit(PLAN_CAP)
-            )
-            counts.append((self._count(conn, inner), len(counts), "lab"))
-        if robot is not None:
-            inner = (
-                select(versions.c.seq)
-                .where(versions.c.robot == robot, versions.c.is_latest.is_(True))
-                .limit(PLAN_CAP)
-            )
-            counts.append((self._count(conn, inner), len(counts), "robot"))
-        driver = min(counts)[2] if counts else "latest"
-        joined = versions.join(labs, labs.c.id == versions.c.lab_id)
-        if driver.startswith("word:"):
-            first = terms.alias("t0")
-            stmt = select(*self._COLUMNS).select_from(
-                first.join(versions, versions.c.seq == first.c.version_seq).join(
-                    labs, labs.c.id == versions.c.lab_id
-                )
-            )
-            stmt = stmt.where(first.c.term == driver[5:])
-            probe_seq, key_time, key_seq = (
-                first.c.version_seq,
-                first.c.uploaded_at,
-                first.c.version_seq,
-            )
-        else:
-            stmt = select(*self._COLUMNS).select_from(joined)
-            probe_seq, key_time, key_seq = versions.c.seq, versions.c.uploaded_at, versions.c.seq
-        for word in words:
-            if driver == f"word:{word}":
-                continue
-            other = terms.alias()
-            stmt = stmt.where(
-                exists().where(other.c.term == word, other.c.version_seq == probe_seq)
-            )
-        return stmt, key_time, key_seq
-
-    @staticmethod
-    def _count(conn: Connection, inner: Any) -> int:
-        return int(conn.execute(select(func.count()).select_from(inner.subquery())).scalar_one())
+            rows, next_cursor = search_rows(conn, self._COLUMNS, wanted)
+        return {"items": [self._record(r) for r in rows], "next_cursor": next_cursor}
 
     def analyze(self) -> None:
         """Refresh the database's planner statistics (sampled: seconds even at 10^6 objects)."""
@@ -728,12 +601,20 @@ class Catalog:
 
     def _compute_stats(self) -> dict[str, Any]:
         live = versions.c.deleted_at.is_(None)
+
+        def capped(column: Any) -> Any:
+            # The format bounds each phase's time; a row stored before it did cannot
+            # overflow the sum either (PostgreSQL raises on a float sum's overflow).
+            return func.coalesce(
+                func.sum(case((column > MAX_TIME_S, MAX_TIME_S), else_=column)), 0.0
+            )
+
         with self.engine.connect() as conn:
             row = conn.execute(
                 select(
                     func.count(),
-                    func.coalesce(func.sum(versions.c.robot_time_s), 0.0),
-                    func.coalesce(func.sum(versions.c.human_time_s), 0.0),
+                    capped(versions.c.robot_time_s),
+                    capped(versions.c.human_time_s),
                     func.coalesce(func.sum(versions.c.size_bytes), 0),
                     func.count(func.distinct(versions.c.lab_id)),
                 ).where(live)
@@ -790,7 +671,7 @@ class Catalog:
                     self._index_terms(
                         conn,
                         previous.seq,
-                        terms_of(previous.name, *previous.tags),
+                        terms_of(previous.name, *previous.tags)[:MAX_TERMS],
                         previous.uploaded_at,
                     )
                 conn.execute(

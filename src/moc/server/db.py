@@ -35,6 +35,7 @@ from sqlalchemy import (
     UniqueConstraint,
     create_engine,
     event,
+    inspect,
     select,
     text,
 )
@@ -174,6 +175,8 @@ files = Table(
     Column("sha256", String(64), nullable=False),
     Column("size_bytes", BigInteger, nullable=False),
 )
+# Schema 3: which versions name a blob (the collector keeps every blob a live version names).
+Index("ix_files_sha256", files.c.sha256)
 
 # Words of the latest versions' names and tags; (term, uploaded_at) walks one word's
 # objects newest first, so a text search reads only the page it returns.
@@ -195,6 +198,8 @@ uploads = Table(
     Column("manifest", JsonText, nullable=False),  # [{path, sha256, size_bytes}]
     Column("created_at", UtcDateTime, nullable=False),
     Column("committed_seq", Integer, nullable=True),
+    # Schema 3: when the upload was last opened (the collector drops stale uploads).
+    Column("touched_at", UtcDateTime, nullable=True),
     UniqueConstraint("lab_id", "model_id", name="uq_uploads_lab_model"),
 )
 
@@ -244,6 +249,18 @@ def _lab_and_robot_latest_v2(conn: Connection) -> None:
         )
 
 
+def _collector_v3(conn: Connection) -> None:
+    # The garbage collector asks which blobs live versions name, and which uploads are stale.
+    columns = {c["name"] for c in inspect(conn).get_columns("uploads")}
+    if "touched_at" not in columns:
+        conn.exec_driver_sql(
+            "ALTER TABLE uploads ADD COLUMN touched_at TIMESTAMP WITH TIME ZONE"
+            if conn.dialect.name == "postgresql"
+            else "ALTER TABLE uploads ADD COLUMN touched_at DATETIME"
+        )
+    conn.exec_driver_sql("CREATE INDEX IF NOT EXISTS ix_files_sha256 ON files (sha256)")
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(
         version=1,
@@ -254,6 +271,11 @@ MIGRATIONS: tuple[Migration, ...] = (
         version=2,
         description="lab and robot indexes over latest versions",
         upgrade=_lab_and_robot_latest_v2,
+    ),
+    Migration(
+        version=3,
+        description="uploads.touched_at and a files index by sha256, for the garbage collector",
+        upgrade=_collector_v3,
     ),
 )
 SCHEMA_VERSION = MIGRATIONS[-1].version

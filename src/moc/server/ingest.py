@@ -1,13 +1,15 @@
 """Checking what a client uploads: file manifests, archives, and the model they make up.
 
-Nothing here touches the database: a manifest is checked before any byte is stored, and a
-complete upload is assembled from the blob store into a staging folder (hard links) and
-read with the model format's own validating reader, so the server accepts exactly what
-`moc model validate` accepts.
+Nothing here touches the database: a manifest is checked before any byte is stored, an
+upload's files wait in its staging folder (moc.server.staging), and a complete upload is
+read from there with the model format's own validating reader under the server's limits,
+so the server accepts exactly what `moc model validate` accepts, and nothing it refuses
+is kept.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import re
 import tarfile
@@ -16,17 +18,18 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from moc.errors import MocError, ModelFormatError
 from moc.model import ObjectModel, read_model_files
-from moc.model.files import check_relative_path
-from moc.server.blobs import BlobStore, StorageError, check_digest
+from moc.model.files import check_model_path
+from moc.model.limits import ModelLimits
+from moc.server.blobs import StorageError, check_digest
+
+if TYPE_CHECKING:
+    from moc.server.staging import Staging
 
 MODEL_YAML = "model.yaml"
-MAX_FILES = 20_000  # a basic scan has about 170
-MAX_PATH_CHARS = 255
-_COMPONENT = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]*$")
 MAX_TERMS = 64
 MAX_TERM_CHARS = 64
 # What the catalog keeps of a model's texts; longer is refused, never cut silently.
@@ -38,9 +41,21 @@ MAX_TAG_CHARS = 64
 class RequestError(MocError):
     """A request the server refuses; status is the HTTP status that says why."""
 
-    def __init__(self, message: str, *, status: int = 400) -> None:
+    def __init__(
+        self, message: str, *, status: int = 400, retry_after_s: int | None = None
+    ) -> None:
         super().__init__(message)
         self.status = status
+        self.retry_after_s = retry_after_s  # sent as Retry-After (429, 503)
+
+
+@dataclass(frozen=True, kw_only=True)
+class UploadLimits:
+    """What one model's files may add up to: counts and sizes checked before storing."""
+
+    max_files: int
+    max_blob_bytes: int
+    max_model_bytes: int
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -59,29 +74,20 @@ class FileEntry:
 def check_path(path: object, where: str = "file") -> str:
     """path if it is a safe model-folder path (relative, no '..', plain names), else RequestError."""
     try:
-        rel = check_relative_path(path, where)
+        return check_model_path(path, where)
     except ModelFormatError as exc:
         raise RequestError(str(exc)) from None
-    if len(rel) > MAX_PATH_CHARS:
-        raise RequestError(f"{where}: path longer than {MAX_PATH_CHARS} characters: {rel[:60]!r}…")
-    for part in rel.split("/"):
-        if not _COMPONENT.match(part):
-            raise RequestError(
-                f"{where}: {rel!r}: path component {part!r} must be letters, digits, '.', '_' "
-                "or '-' and must not start with '.' or '-'"
-            )
-    return rel
 
 
-def check_manifest(
-    entries: object, *, max_blob_bytes: int, max_model_bytes: int
-) -> tuple[FileEntry, ...]:
+def check_manifest(entries: object, limits: UploadLimits) -> tuple[FileEntry, ...]:
     """The files of an upload request, checked: safe paths, digests, sizes, model.yaml present."""
+    max_blob_bytes, max_model_bytes = limits.max_blob_bytes, limits.max_model_bytes
     if not isinstance(entries, list) or not entries:
         raise RequestError("files must be a non-empty list of {path, sha256, size_bytes}")
-    if len(entries) > MAX_FILES:
+    if len(entries) > limits.max_files:
         raise RequestError(
-            f"a model may have at most {MAX_FILES} files, this one lists {len(entries)}"
+            f"a model may have at most {limits.max_files} files, this one lists {len(entries)}",
+            status=413,
         )
     out: list[FileEntry] = []
     seen: set[str] = set()
@@ -260,28 +266,51 @@ def _check_texts(name: str, robot: str, site: str, description: str, tags: tuple
 
 
 def validate_upload(
-    blobs: BlobStore, manifest: tuple[FileEntry, ...], *, model_id: str | None = None
+    staging: Staging,
+    upload_id: str | None,
+    manifest: tuple[FileEntry, ...],
+    *,
+    model_id: str | None = None,
+    limits: ModelLimits | None = None,
 ) -> VersionInfo:
-    """Read the uploaded files as a model (every check of read_model); its catalog record."""
-    missing = [e.path for e in manifest if not blobs.exists(e.sha256)]
+    """Read an upload's files as a model (every check of read_model, under limits); its record.
+
+    The files come from the upload's staging folder, else from the store (files other
+    models already stored, which the client was told not to send).
+    """
+    sources = {entry.path: staging.source(upload_id, entry.sha256) for entry in manifest}
+    missing = [path for path, source in sources.items() if source is None]
     if missing:
         raise RequestError(
             f"{len(missing)} file(s) not uploaded yet: {', '.join(missing[:5])}"
             + ("…" if len(missing) > 5 else ""),
             status=409,
         )
-    files = {entry.path: blobs.read(entry.sha256) for entry in manifest}
+    files: dict[str, bytes] = {}
     for entry in manifest:
-        size = len(files[entry.path])
-        if size != entry.size_bytes:
-            raise RequestError(f"{entry.path}: announced {entry.size_bytes} bytes, stored {size}")
+        source = sources[entry.path]
+        assert source is not None
+        data = source.read_bytes()
+        if len(data) != entry.size_bytes or hashlib.sha256(data).hexdigest() != entry.sha256:
+            # A staged file torn by a crash: drop it, so the client sends it again.
+            if upload_id is not None and source.parent == staging.folder(upload_id):
+                source.unlink(missing_ok=True)
+            raise RequestError(
+                f"{entry.path}: the stored bytes do not match the announced sha256 and size; "
+                "send the file again",
+                status=409,
+            )
+        files[entry.path] = data
     try:
-        model = read_model_files(files, where="the upload")
+        model = read_model_files(files, where="the upload", limits=limits)
     except ModelFormatError as exc:
         raise RequestError(f"invalid model: {exc}", status=422) from None
-    top = files[MODEL_YAML]
-    version = _format_version(top)
-    info = describe_model(model, version, [e.path for e in manifest])
+    except (RecursionError, MemoryError, OverflowError, ValueError) as exc:
+        # A reader bug on hostile input must still be a refusal, not a server error.
+        raise RequestError(
+            f"invalid model: the files could not be read ({type(exc).__name__})", status=422
+        ) from None
+    info = describe_model(model, _format_version(files[MODEL_YAML]), [e.path for e in manifest])
     if model_id is not None and info.model_id != model_id:
         raise RequestError(
             f"the upload was opened for model {model_id}, but its model.yaml has id {info.model_id}",
@@ -290,76 +319,138 @@ def validate_upload(
     return info
 
 
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
+
+
+def validation_bytes(
+    staging: Staging,
+    upload_id: str | None,
+    manifest: tuple[FileEntry, ...],
+    limits: ModelLimits,
+) -> int:
+    """About the most memory validating this upload holds: its files (twice: bytes and what
+    arrays and texts are parsed into) and its images decoded, sized from their headers (at
+    most the reader's pixel budget, where it stops)."""
+    decoded = 0
+    for entry in manifest:
+        if not entry.path.endswith(".png"):
+            continue
+        source = staging.source(upload_id, entry.sha256)
+        if source is None:
+            continue
+        with source.open("rb") as handle:
+            head = handle.read(26)
+        if len(head) >= 26 and head[12:16] == b"IHDR":
+            width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+            decoded += width * height * _PNG_CHANNELS.get(head[25], 4)
+    decoded = min(decoded, 3 * limits.max_model_pixels)
+    return 2 * sum(e.size_bytes for e in manifest) + decoded
+
+
 def _format_version(model_yaml: bytes) -> str:
     match = re.search(rb"^format_version:\s*'?([0-9]+\.[0-9]+)'?", model_yaml, re.MULTILINE)
     return match.group(1).decode() if match else "?"
 
 
 def extract_archive(
-    data: bytes, blobs: BlobStore, *, max_model_bytes: int, max_files: int = MAX_FILES
+    data: bytes, staging: Staging, staging_id: str, limits: UploadLimits
 ) -> tuple[FileEntry, ...]:
-    """Store the files of a model archive (.tar, .tar.gz) as blobs; their manifest.
+    """Stage the files of a model archive (.tar, .tar.gz) under staging_id; their manifest.
 
-    Refused with RequestError: not a tar archive or truncated, members that are not plain
-    files, unsafe names, more than max_files members or more than max_model_bytes once
-    unpacked (an archive bomb stops at the limit, it is never unpacked in full). An archive
-    whose members sit in one top folder (`<id>/model.yaml`) is read as that folder.
+    Two passes. The first reads only the members' headers and refuses, before a byte is
+    stored: not a tar archive or truncated, members that are not plain files, unsafe or
+    repeated names, more than max_files members, a member over max_blob_bytes or more
+    than max_model_bytes in all (an archive bomb never unpacks), no model.yaml. The second
+    stages the files. An archive whose members sit in one top folder (`<id>/model.yaml`)
+    is read as that folder. The caller discards staging_id whatever happens.
     """
-    try:
-        archive = tarfile.open(fileobj=io.BytesIO(data), mode="r:*")  # noqa: SIM115 (closed below)
-    except (tarfile.TarError, EOFError, OSError) as exc:
-        raise RequestError(f"not a readable .tar or .tar.gz archive: {exc}") from None
-    members: list[tuple[str, str, int]] = []
-    total = 0
-    try:
-        with archive:
-            for count, member in enumerate(_members(archive), start=1):
-                if count > max_files:
-                    raise RequestError(f"archive has more than {max_files} files", status=413)
+    planned = _plan_members(data, limits)
+    prefix = _common_folder(planned)
+    check_manifest(
+        [{"path": n[len(prefix) :], "sha256": "0" * 64, "size_bytes": 0} for n in planned], limits
+    )
+    entries = []
+    with _open_archive(data) as archive:
+        try:
+            for member in _members(archive):
                 if member.isdir():
                     continue
-                if not member.isfile():
-                    raise RequestError(
-                        f"archive member {member.name[:100]!r} is not a plain file "
-                        "(links and devices are refused)"
-                    )
-                name = check_path(member.name.removeprefix("./"), "archive member")
-                if member.size + total > max_model_bytes:
-                    raise RequestError(
-                        f"archive unpacks to more than the {max_model_bytes}-byte model limit",
-                        status=413,
-                    )
                 handle = archive.extractfile(member)
                 if handle is None:
-                    raise RequestError(f"archive member {name!r} cannot be read")
-                body = _read_capped(handle, member.size, max_model_bytes - total)
-                total += len(body)
-                members.append((name, blobs.put(body), len(body)))
-    except (tarfile.TarError, EOFError, OSError, StorageError) as exc:
-        raise RequestError(f"archive is damaged or truncated: {exc}") from None
-    if not members:
+                    raise RequestError(f"archive member {member.name[:100]!r} cannot be read")
+                digest = staging.put_stream(staging_id, handle, member.size)
+                name = member.name.removeprefix("./")[len(prefix) :]
+                entries.append({"path": name, "sha256": digest, "size_bytes": member.size})
+        except (tarfile.TarError, EOFError, OSError, StorageError) as exc:
+            raise RequestError(f"archive is damaged or truncated: {exc}") from None
+    return check_manifest(entries, limits)
+
+
+def _open_archive(data: bytes) -> tarfile.TarFile:
+    try:
+        return tarfile.open(fileobj=io.BytesIO(data), mode="r:*")
+    except (tarfile.TarError, EOFError, OSError) as exc:
+        raise RequestError(f"not a readable .tar or .tar.gz archive: {exc}") from None
+
+
+def _plan_members(data: bytes, limits: UploadLimits) -> list[str]:
+    """The checked names of an archive's files, from their headers alone (nothing stored)."""
+    names: list[str] = []
+    total = 0
+    with _open_archive(data) as archive:
+        try:
+            for count, member in enumerate(_members(archive), start=1):
+                if count > limits.max_files:
+                    raise RequestError(
+                        f"archive has more than {limits.max_files} files", status=413
+                    )
+                if member.isdir():
+                    continue
+                name = _member_name(member)
+                if member.size > limits.max_blob_bytes:
+                    raise RequestError(
+                        f"archive member {name!r} is {member.size} bytes, over the "
+                        f"{limits.max_blob_bytes}-byte file limit",
+                        status=413,
+                    )
+                total += member.size
+                if total > limits.max_model_bytes:
+                    raise RequestError(
+                        f"archive unpacks to more than the {limits.max_model_bytes}-byte model "
+                        "limit",
+                        status=413,
+                    )
+                names.append(name)
+        except (tarfile.TarError, EOFError, OSError) as exc:
+            raise RequestError(f"archive is damaged or truncated: {exc}") from None
+    if not names:
         raise RequestError("archive holds no files")
-    prefix = _common_folder([m[0] for m in members])
-    entries = [
-        {"path": name[len(prefix) :], "sha256": digest, "size_bytes": size}
-        for name, digest, size in members
-    ]
-    return check_manifest(
-        entries, max_blob_bytes=blobs.max_blob_bytes, max_model_bytes=max_model_bytes
-    )
+    return names
 
 
-def store_bundle(data: bytes, blobs: BlobStore, wanted: Mapping[str, FileEntry]) -> list[str]:
-    """Store the files of an upload bundle (an uncompressed tar, members named by sha256).
+def _member_name(member: tarfile.TarInfo) -> str:
+    """A plain file member's checked name (links, devices and unsafe names are refused)."""
+    if not member.isfile():
+        raise RequestError(
+            f"archive member {member.name[:100]!r} is not a plain file "
+            "(links and devices are refused)"
+        )
+    return check_path(member.name.removeprefix("./"), "archive member")
+
+
+def store_bundle(
+    data: bytes, staging: Staging, upload_id: str, wanted: Mapping[str, FileEntry]
+) -> list[str]:
+    """Stage the files of an upload bundle (an uncompressed tar, members named by sha256).
 
     Every member must be a plain file of the upload (its name one of wanted's digests, its
-    size the announced one) and hash to its name; the digests stored.
+    size the announced one) and hash to its name; the digests staged.
     """
     try:
         bundle = tarfile.open(fileobj=io.BytesIO(data), mode="r:")  # noqa: SIM115 (closed below)
     except (tarfile.TarError, EOFError, OSError) as exc:
         raise RequestError(f"bundle is not an uncompressed tar: {exc}") from None
-    received: list[tuple[bytes, str | None]] = []
+    received: list[tuple[bytes, str]] = []
     try:
         with bundle:
             for member in _members(bundle):
@@ -381,7 +472,7 @@ def store_bundle(data: bytes, blobs: BlobStore, wanted: Mapping[str, FileEntry])
                 received.append((_read_capped(handle, member.size, member.size), entry.sha256))
     except (tarfile.TarError, EOFError, OSError) as exc:
         raise RequestError(f"bundle is damaged or truncated: {exc}") from None
-    return blobs.put_many(received)
+    return staging.put(upload_id, received)
 
 
 def _members(archive: tarfile.TarFile) -> Iterator[tarfile.TarInfo]:

@@ -25,7 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from moc.errors import ModelFormatError
 from moc.model import SCAN_KINDS
 from moc.model.schema import check_model_id
-from moc.server.app import API
+from moc.server.api import API
 from moc.server.catalog import MAX_PAGE, Catalog
 from moc.server.db import DatabaseError
 from moc.server.ingest import RequestError
@@ -401,8 +401,21 @@ def make_environment() -> Environment:
     return env
 
 
+ERROR_TITLES = {400: "Bad request", 401: "Sign-in needed", 404: "Not found", 408: "Too slow"}
+
+
+def error_page_html(status: int, message: str, env: Environment | None = None) -> str:
+    """The website's error page for status, saying message (for the guard in front, too)."""
+    title = ERROR_TITLES.get(status, "Request refused")
+    template = (env or _ENV).get_template("error.html")
+    return template.render(status=status, title=title, message=message)
+
+
 def _wants_html(request: Request) -> bool:
     return "text/html" in request.headers.get("accept", "")
+
+
+_ENV = make_environment()
 
 
 def add_web_routes(app: FastAPI, catalog: Catalog) -> None:
