@@ -17,6 +17,7 @@ demo-stop:
 lint: setup
 	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/ruff format --check src tests benchmarks scripts
+	$(BIN)/lint-imports
 
 typecheck: setup
 	$(BIN)/mypy

@@ -4,9 +4,9 @@ For each object (YCB found in MOC_YCB_DIR, else the packaged ones, then procedur
 fresh simulated robot scans it (basic scan), the operator puts it at a seeded pose, and the
 robot finds it with the model's detector. The scan's proposals are narrowed to the grasps
 whose open fingers come down beside the object, for each of Baxter's finger slots that fits
-(moc.sim.workflows.fit_grasps). Then, on the same placement for every algorithm:
+(moc.tasks.fingers.fit_grasps). Then, on the same placement for every algorithm:
 - before: 10 picks with the top proposal (proposal 0: the best-fitting slot's best);
-- learning: moc.sim.workflows.learn_with_model with each algorithm (budget --budget, 50 by
+- learning: moc.tasks.grasping.learn_with_model with each algorithm (budget --budget, 50 by
   default), from the same model with no attempts, one finger slot at a time (the operator
   moves the fingers, human time, after 8 tries that lift nothing);
 - after: 10 picks with the grasp that learning settled on (best_grasp_index).
@@ -57,11 +57,11 @@ def _try(
     robot: Any, model: Any, name: str, start: tuple[float, float], index: int
 ) -> dict[str, Any]:
     """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
-    from moc.sim.workflows import pick_with_model
+    from moc.tasks.grasping import pick_with_model
     from moc.tasks.pick import put_back
 
     instance = robot.operator.instance(name)
-    result, servo = pick_with_model(robot, model, start, index)
+    result, servo = pick_with_model(robot, robot.operator, model, start, index)
     held = robot.workcell.in_hand(instance)
     if result.success and servo is not None:
         put_back(robot, result, servo, model)
@@ -73,33 +73,35 @@ def _try(
 def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
     """Scan one object, then before / learning / after for every algorithm (in a worker)."""
     from moc.errors import MocError
+    from moc.jobs.common import place_and_detect
     from moc.model import GraspData
+    from moc.robot import open_station
     from moc.scan.basic import scan_object
-    from moc.sim.robot import SimRobot
     from moc.sim.workcell import SimConfig
-    from moc.sim.workflows import (
-        _place_and_detect,
-        finger_groups,
-        fit_grasps,
-        learn_with_model,
-        slot_for_gap,
-    )
+    from moc.tasks.fingers import finger_groups, fit_grasps, slot_for_gap
+    from moc.tasks.grasping import learn_with_model
     from moc.tasks.learn import best_grasp_index
 
     index, name, seed, budget, quick = task
     t0 = time.perf_counter()
     out: dict[str, Any] = {"object": name, "index": index}
     with tempfile.TemporaryDirectory() as cache:
-        robot = SimRobot(SimConfig(seed=seed, cache_dir=cache))
+        station = open_station("sim", config=SimConfig(seed=seed, cache_dir=cache))
+        robot: Any = station.robot  # the SimRobot: its workcell is the truth of each try
         try:
             scan = scan_object(
-                robot, name, kind="basic", seed=seed, calibration_cache_dir=Path(cache) / "cal"
+                robot,
+                robot.operator,
+                name,
+                kind="basic",
+                seed=seed,
+                calibration_cache_dir=Path(cache) / "cal",
             )
             model = dataclasses.replace(
                 scan.model, grasps=GraspData(proposals=scan.model.grasps.proposals)
             )
             rng = np.random.default_rng([seed, index])
-            start = _place_and_detect(robot, model, name, rng)
+            start = place_and_detect(station, model, name, rng)
             model = fit_grasps(robot, model)
             out["finger_slots"] = [slot_for_gap(robot, gap) for gap, _ in finger_groups(model)]
             tries = 3 if quick else TRIES
@@ -119,6 +121,7 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
 
                 learned = learn_with_model(
                     robot,
+                    robot.operator,
                     model,
                     name,
                     start,
@@ -142,7 +145,7 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
         except MocError as error:
             out["error"] = f"{type(error).__name__}: {error}"[:300]
         finally:
-            robot.workcell.close()
+            station.close()
     out["seconds"] = round(time.perf_counter() - t0, 1)
     return out
 

@@ -48,7 +48,7 @@ def _machine() -> dict[str, object]:
 def _one(name: str, kind: str, seed: int, cache_dir: str, out_dir: Path) -> dict[str, object]:
     robot = SimRobot(SimConfig(cache_dir=cache_dir, seed=seed))
     try:
-        result = scan_object(robot, name, kind=kind, seed=seed)
+        result = scan_object(robot, robot.operator, name, kind=kind, seed=seed)
     finally:
         robot.workcell.close()
     write_start = time.perf_counter()

@@ -1,6 +1,6 @@
 """The YCB table-setting benchmark: scan six objects, scatter them, set the table, score it.
 
-Each seed runs moc.sim.table_setting.run_table_setting end to end in the simulated workcell
+Each seed runs moc.jobs.table_setting.table_setting_job end to end in the simulated workcell
 (basic scans by default): the scans, the operator's random layout, the robot's detection,
 localization, picks and places, and the score from the simulator's final poses (3 points
 an object inside its goal region, 2 near it, 1 moved toward it; 18 at most). Baseline in
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     sys.path.insert(0, str(ROOT.parent / "src"))
-    from moc.sim.table_setting import run_table_setting
+    from moc.jobs.table_setting import table_setting_job
 
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     roles = [r for r in args.objects.split(",") if r.strip()] or None
@@ -51,7 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     runs: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     for seed in seeds:
-        run = run_table_setting(seed=seed, scan_kind=args.scan, roles=roles, out_dir=pictures)
+        run = table_setting_job(
+            seed=seed, scan_kind=args.scan, roles=roles, out_dir=pictures
+        ).to_dict()
         if run["picture"]:
             run["picture"] = str(Path(str(run["picture"])).relative_to(args.out.parent))
         runs.append(run)

@@ -1,41 +1,83 @@
-"""Above the Robot interface nothing imports MuJoCo (or a web framework): a fresh interpreter."""
+"""The layer contract (pyproject's [tool.importlinter], run by `make lint`) holds, can fail,
+and holds at run time too: importing every module below the jobs loads no simulator,
+server or framework (lazy imports included, which a static check cannot see)."""
 
 from __future__ import annotations
 
+import pkgutil
+import shutil
 import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
-CORE_MODULES = [
-    "moc.geometry",
-    "moc.types",
-    "moc.errors",
-    "moc.fileio",
-    "moc.robot",
-    "moc.model",
-    "moc.model.limits",
-    "moc.client",
-    "moc.transfer",
-    "moc.perception.proposals",
-    "moc.perception.heightmap",
-    "moc.perception.grasps",
-    "moc.perception.detector",
-    "moc.perception.registration",
-    "moc.scan.basic",
-    "moc.scan.build",
-    "moc.tasks.servo",
-    "moc.tasks.scene",
+import moc
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTRACTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"][
+    "contracts"
 ]
-FORBIDDEN = ["mujoco", "fastapi", "sqlalchemy"]
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 
 
-def test_core_imports_no_simulator_or_server() -> None:
+def _contract(contract_id: str) -> dict[str, list[str]]:
+    return next(c for c in CONTRACTS if c["id"] == contract_id)
+
+
+def _modules_under(names: list[str]) -> list[str]:
+    """Every module of the named modules and packages."""
+    found: list[str] = []
+    for name in names:
+        found.append(name)
+        module = __import__(name, fromlist=["_"])
+        if hasattr(module, "__path__"):
+            found += [m.name for m in pkgutil.walk_packages(module.__path__, prefix=f"{name}.")]
+    return found
+
+
+def _lint(root: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--no-cache"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"PYTHONPATH": str(root / "src"), "PATH": "/usr/bin:/bin"},
+        check=False,
+    )
+
+
+def test_below_the_jobs_nothing_loads_a_simulator_or_server_at_run_time() -> None:
+    below = _contract("below-the-jobs")
+    modules = _modules_under(list(below["source_modules"]))
+    forbidden = [m for m in below["forbidden_modules"] if not m.startswith("moc.")]
+    forbidden += [m for m in below["forbidden_modules"] if m.startswith("moc.")]
     code = (
-        "import sys\n"
-        + "".join(f"import {name}\n" for name in CORE_MODULES)
-        + f"bad = [m for m in {FORBIDDEN!r} if m in sys.modules]\n"
-        + "print(','.join(bad))\n"
+        "import importlib, sys\n"
+        f"for name in {modules!r}:\n"
+        "    importlib.import_module(name)\n"
+        f"bad = [m for m in {forbidden!r} if m in sys.modules]\n"
+        "print(','.join(bad))\n"
     )
     result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
     )
-    assert result.stdout.strip() == "", f"core modules imported {result.stdout.strip()}"
+    assert len(modules) > 40
+    assert result.stdout.strip() == "", f"below the jobs, loaded {result.stdout.strip()}"
+
+
+def test_the_contract_holds_and_a_wrong_import_breaks_it(tmp_path: Path) -> None:
+    assert LINT_IMPORTS.is_file(), "import-linter is part of the dev extra"
+    kept = _lint(ROOT)
+    assert kept.returncode == 0, kept.stdout[-2000:]
+    assert f"{len(CONTRACTS)} kept, 0 broken" in kept.stdout
+    # A task that reaches for the simulator: the copy's contract must break, naming the line.
+    copy = tmp_path / "checkout"
+    shutil.copytree(Path(moc.__file__).parent, copy / "src" / "moc")
+    shutil.copy(ROOT / "pyproject.toml", copy / "pyproject.toml")
+    servo = copy / "src" / "moc" / "tasks" / "servo.py"
+    servo.write_text(servo.read_text() + "\nfrom moc.sim.workcell import Workcell  # noqa\n")
+    broken = _lint(copy)
+    assert broken.returncode != 0
+    assert "moc.tasks is not allowed to import moc.sim" in broken.stdout
+    assert "moc.tasks.servo -> moc.sim.workcell" in broken.stdout

@@ -62,3 +62,12 @@ class LocalizationError(MocError):
 
 class NoGraspError(MocError):
     """No grasp of the gripper fits the object (too wide for every finger setting)."""
+
+
+class DataError(MocError, ValueError):
+    """Data met at run time cannot be used (an image too small for a crop, a detector with
+    no objects): no setting is wrong, the data is; the message says what it lacks."""
+
+
+class NotFoundError(MocError):
+    """The robot looked for an object where it was put and did not find it."""

@@ -1,4 +1,4 @@
-"""Shared value types: camera intrinsics, images, gripper results."""
+"""Shared value types: camera intrinsics, images, gripper results, fingers, table regions."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from moc.errors import ConfigError
 from moc.geometry import Pose
 
 
@@ -84,3 +85,50 @@ class RangeSample:
     table_T_range: Pose
     range_m: float | None
     robot_time_s: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Fingers:
+    """A parallel gripper's two fingers seen from above; lengths in metres.
+
+    Defaults: Baxter's electric gripper with standard narrow fingers in the innermost slot
+    (5 mm closed gap, 44 mm stroke; finger box 13.5 mm along the closing axis, 10 mm across).
+    """
+
+    closed_gap_m: float = 0.005
+    open_gap_m: float = 0.049
+    thickness_m: float = 0.0135  # along the closing axis
+    width_m: float = 0.01  # across it
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.closed_gap_m < self.open_gap_m:
+            raise ConfigError(
+                f"Fingers need 0 <= closed_gap_m < open_gap_m, got {self.closed_gap_m} and "
+                f"{self.open_gap_m}"
+            )
+        if not (self.thickness_m > 0.0 and self.width_m > 0.0):
+            raise ConfigError("Fingers.thickness_m and width_m must be > 0")
+
+    @property
+    def gap_m(self) -> tuple[float, float]:
+        """(closed, open) gap between the fingers' inner faces."""
+        return (self.closed_gap_m, self.open_gap_m)
+
+    @property
+    def inner_half_span_m(self) -> float:
+        """Half the span the open fingers close on: 1.5 mm inside their faces (at least 1 mm)."""
+        return max(self.open_gap_m / 2.0 - 0.0015, 0.001)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Workspace:
+    """An axis-aligned x/y region of the table frame, metres."""
+
+    x_min_m: float
+    x_max_m: float
+    y_min_m: float
+    y_max_m: float
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        """Whether (x, y) lies inside the region."""
+        return self.x_min_m <= x_m <= self.x_max_m and self.y_min_m <= y_m <= self.y_max_m

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, DataError
 from moc.perception.detector import (
     BLOCKS,
     Detector,
@@ -121,14 +121,14 @@ def test_incremental_add_and_remove(views: dict[str, list[np.ndarray]]) -> None:
 
 def test_bad_input_gives_clear_errors(views: dict[str, list[np.ndarray]]) -> None:
     det = Detector()
-    with pytest.raises(ConfigError, match="knows no objects"):
+    with pytest.raises(DataError, match="knows no objects"):
         det.predict(views["obj0"][0])
     with pytest.raises(ConfigError, match="at least one"):
         det.fit({})
     with pytest.raises(ConfigError, match="at least one crop"):
         det.add_object("x", [])
     det.add_object("obj0", views["obj0"][:2])
-    with pytest.raises(ConfigError, match="too small"):
+    with pytest.raises(DataError, match="too small"):
         det.predict(np.zeros((6, 6, 3), np.uint8))
     with pytest.raises(ConfigError, match="uint8"):
         det.predict(views["obj0"][0].astype(np.float32))

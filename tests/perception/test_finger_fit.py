@@ -12,13 +12,13 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError, NoGraspError
 from moc.model import DepthData
 from moc.perception.grasps import (
-    Fingers,
     finger_clearance_m,
     finger_offset_cells,
     fitting_proposals,
 )
 from moc.perception.heightmap import accumulate_heightmap
 from moc.tasks.pick import PickConfig, fit_fingers
+from moc.types import Fingers
 
 CENTRE_XY_M = (0.4, -0.1)
 NARROW = Fingers()  # Baxter's innermost slot: 5-49 mm

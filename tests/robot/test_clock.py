@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from moc.errors import ConfigError
-from moc.robot import Clock, TimeModel, available_backends, create_robot, joint_move_time_s
+from moc.robot import Clock, TimeModel, available_backends, joint_move_time_s, open_station
 
 
 def test_long_move_time_is_set_by_the_slowest_joint() -> None:
@@ -51,7 +51,7 @@ def test_clock_accounts_time_per_phase() -> None:
 def test_registry_lists_backends_and_rejects_unknown() -> None:
     assert "sim" in available_backends()
     with pytest.raises(ConfigError, match=r"valid choices: .*sim"):
-        create_robot("nope")
+        open_station("nope")
 
 
 def test_time_model_rejects_bad_values() -> None:

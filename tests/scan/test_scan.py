@@ -60,6 +60,7 @@ def basic_scan(
     events: list[tuple[str, int, int]] = []
     result = scan_object(
         robot,
+        robot.operator,
         MUG,
         kind="basic",
         seed=3,
@@ -166,7 +167,12 @@ def test_minimal_scan_has_no_depth(tmp_path: Path, scan_cache_dir: str) -> None:
     robot = SimRobot(SimConfig(cache_dir=scan_cache_dir, seed=1))
     try:
         result = scan_object(
-            robot, MUG, kind="minimal", seed=1, calibration_cache_dir=tmp_path / "cal"
+            robot,
+            robot.operator,
+            MUG,
+            kind="minimal",
+            seed=1,
+            calibration_cache_dir=tmp_path / "cal",
         )
     finally:
         robot.workcell.close()

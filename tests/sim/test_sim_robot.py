@@ -9,7 +9,7 @@ import pytest
 
 from moc.errors import CollisionError, ConfigError, UnreachableError
 from moc.geometry import Pose, crane_pose
-from moc.robot import Operator, Robot, create_robot, joint_move_time_s
+from moc.robot import Operator, Robot, TruthReader, joint_move_time_s, open_station
 from moc.sim import baxter
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
@@ -26,9 +26,12 @@ def test_implements_the_robot_and_operator_protocols(robot: SimRobot) -> None:
 
 
 def test_registry_builds_the_sim_backend(sim_config: SimConfig) -> None:
-    sim = create_robot("sim", config=sim_config)
-    assert isinstance(sim, SimRobot)
-    sim.workcell.close()  # type: ignore[attr-defined]
+    with open_station("sim", config=sim_config) as station:
+        assert isinstance(station.robot, SimRobot)
+        assert isinstance(station.robot, Robot)
+        assert isinstance(station.operator, Operator)
+        assert isinstance(station.truth, TruthReader)
+        assert station.robot.fingers == station.robot.finger_slots["slot-1"]
 
 
 def test_move_reaches_the_pose_and_charges_joint_move_time(robot: SimRobot) -> None:

@@ -14,18 +14,14 @@ import pytest
 
 from moc.cli import main
 from moc.errors import ConfigError
+from moc.jobs.layouts import _Footprint, _separated, random_layout
+from moc.jobs.table_setting import table_setting_job
 from moc.scan.basic import ScanConfig
-from moc.sim.baxter import Workspace
 from moc.sim.robot import SimRobot
-from moc.sim.table_setting import (
-    _Footprint,
-    _order,
-    _separated,
-    random_layout,
-    run_table_setting,
-)
 from moc.tasks.pick import push
+from moc.tasks.setting_run import setting_order
 from moc.tasks.table_setting import score_object, setting_goal
+from moc.types import Workspace
 
 
 def test_random_layouts_keep_footprints_apart_inside_the_area() -> None:
@@ -58,12 +54,12 @@ def test_an_object_lying_on_anothers_goal_is_moved_first() -> None:
     }
     # The fork lies across where the plate must go: it goes first.
     on_plate_goal = {"plate": (0.15, 0.2, 0.3, 0.34), "fork": (0.0, -0.05, 0.2, -0.02)}
-    assert _order(goals, on_plate_goal, at_goal) == ["fork", "plate"]
+    assert setting_order(goals, on_plate_goal, at_goal) == ["fork", "plate"]
     apart = {"plate": (0.15, 0.2, 0.3, 0.34), "fork": (0.1, -0.38, 0.3, -0.35)}
-    assert _order(goals, apart, at_goal) == ["plate", "fork"]
+    assert setting_order(goals, apart, at_goal) == ["plate", "fork"]
     # Each on the other's goal: a cycle, broken in setting order.
     crossed = {"plate": (-0.05, 0.15, 0.1, 0.17), "fork": (0.0, -0.05, 0.2, -0.02)}
-    assert _order(goals, crossed, at_goal) == ["plate", "fork"]
+    assert setting_order(goals, crossed, at_goal) == ["plate", "fork"]
 
 
 def test_the_operator_takes_objects_away_and_puts_them_back(robot: SimRobot) -> None:
@@ -150,7 +146,7 @@ def test_minimal_scans_give_no_grasps_so_the_table_is_scored_as_it_was_left(
 
 @pytest.mark.slow
 def test_basic_scans_set_the_fork_and_the_mug_in_their_goals(tmp_path: Path) -> None:
-    result = run_table_setting(seed=0, roles=("fork", "mug"), out_dir=tmp_path)
+    result = table_setting_job(seed=0, roles=("fork", "mug"), out_dir=tmp_path).to_dict()
     _check_scored_from_final_poses(result)
     by_role = {row["role"]: row for row in result["objects"]}
     for role in ("fork", "mug"):

@@ -17,7 +17,7 @@ from moc.perception.registration import registered_frame
 from moc.scan.basic import scan_object
 from moc.sim.robot import SimRobot
 from moc.sim.workcell import SimConfig
-from moc.sim.workflows import servo_height_m
+from moc.tasks.heights import servo_height_m
 from moc.tasks.learn import LearnResult, best_grasp_index, learn_grasps
 from moc.tasks.pick import (
     PICK_OUTCOMES,
@@ -44,7 +44,12 @@ def scanned(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SimRobot
     cache = tmp_path_factory.mktemp("pick_cache")
     robot = SimRobot(SimConfig(cache_dir=str(cache)))
     result = scan_object(
-        robot, BOX, kind="basic", seed=2, calibration_cache_dir=Path(cache) / "calibration"
+        robot,
+        robot.operator,
+        BOX,
+        kind="basic",
+        seed=2,
+        calibration_cache_dir=Path(cache) / "calibration",
     )
     # Simulator truth at scan time, only to score where the box ends up.
     SCAN_POSE[BOX] = robot.workcell.object_pose(robot.operator.instance(BOX))
@@ -70,7 +75,7 @@ def test_a_box_is_picked_and_placed_within_a_centimetre(
     # Detection's box centre is near the object, not on it: start the servo 2 cm off.
     grasp = axis_grasp(model)  # across the narrow side, in the middle
     picked, servo = locate_and_pick(
-        robot, model, start_xy_m=(0.055, -0.085), height_m=servo_height_m(model), grasp=grasp
+        robot, model, start_xy_m=(0.055, -0.085), height_m=servo_height_m(robot, model), grasp=grasp
     )
     assert servo is not None
     assert picked.outcome == "success", picked.evidence
@@ -129,7 +134,7 @@ def test_self_labels_agree_with_the_simulator_on_scripted_grasps(
             robot,
             model,
             start_xy_m=(0.0, 0.05),
-            height_m=servo_height_m(model),
+            height_m=servo_height_m(robot, model),
             grasp=grasp,
             config=config,
         )
@@ -168,7 +173,7 @@ def test_learning_records_every_attempt_and_resumes(
             start,
             object_name=BOX,
             start_xy_m=(0.02, 0.0),
-            height_m=servo_height_m(model),
+            height_m=servo_height_m(robot, model),
             budget=budget,
             **extra,  # type: ignore[arg-type]
         )
@@ -211,7 +216,7 @@ def test_learning_over_some_arms_stops_when_they_lift_nothing(
             start,
             object_name=BOX,
             start_xy_m=(0.0, 0.02),
-            height_m=servo_height_m(model),
+            height_m=servo_height_m(robot, model),
             algorithm="pcb",
             arms=arms,
             **extra,  # type: ignore[arg-type]
@@ -250,7 +255,7 @@ def test_the_camera_look_sees_an_object_that_stayed(
         model.registration,
         start_xy_m=(-0.02, 0.05),
         yaw_rad=0.0,
-        height_m=servo_height_m(model),
+        height_m=servo_height_m(robot, model),
     )
     before = servo_view(robot, servo)
     robot.move_hand(crane_pose(0.1, -0.1, 0.3, 0.0))  # away and back, as a pick does

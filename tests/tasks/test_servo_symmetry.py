@@ -81,6 +81,11 @@ class FlatWorld:
         """The camera's intrinsics."""
         return self._intr
 
+    @property
+    def hand_T_camera(self) -> Pose:
+        """The camera's mount on the hand."""
+        return HAND_T_CAMERA
+
     def hand_pose(self) -> Pose:
         """Where the hand is."""
         return self._hand

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, DataError
 from moc.geometry import Pose
 from moc.model import BoundingBox
 from moc.perception.features import (
@@ -337,7 +337,7 @@ class Detector:
             max_keypoints=cfg.max_keypoints,
         )
         if len(descriptors) == 0:
-            raise ConfigError(
+            raise DataError(
                 f"crop of {image.shape[1]}x{image.shape[0]} px is too small for a "
                 f"{cfg.sift_size_px:g} px SIFT patch"
             )
@@ -620,4 +620,4 @@ class Detector:
 
     def _require_objects(self) -> None:
         if self._n == 0:
-            raise ConfigError("the detector knows no objects yet: call fit or add_object first")
+            raise DataError("the detector knows no objects yet: call fit or add_object first")

@@ -35,10 +35,10 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError, NoObjectError
 from moc.model import DepthData, GraspProposal
 from moc.perception.heightmap import HeightMap
+from moc.types import Fingers
 
 __all__ = [
     "GRASP_ANGLES_RAD",
-    "Fingers",
     "GraspConfig",
     "ObjectFrame",
     "finger_clearance_m",
@@ -74,39 +74,6 @@ class GraspConfig:
             raise ConfigError(f"finger_offset_cells must be >= 1, got {self.finger_offset_cells}")
         if self.min_object_height_m < 0:
             raise ConfigError("min_object_height_m must be >= 0")
-
-
-@dataclass(frozen=True, kw_only=True)
-class Fingers:
-    """A parallel gripper's two fingers seen from above; lengths in metres.
-
-    Defaults: Baxter's electric gripper with standard narrow fingers in the innermost slot
-    (5 mm closed gap, 44 mm stroke; finger box 13.5 mm along the closing axis, 10 mm across).
-    """
-
-    closed_gap_m: float = 0.005
-    open_gap_m: float = 0.049
-    thickness_m: float = 0.0135  # along the closing axis
-    width_m: float = 0.01  # across it
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.closed_gap_m < self.open_gap_m:
-            raise ConfigError(
-                f"Fingers need 0 <= closed_gap_m < open_gap_m, got {self.closed_gap_m} and "
-                f"{self.open_gap_m}"
-            )
-        if not (self.thickness_m > 0.0 and self.width_m > 0.0):
-            raise ConfigError("Fingers.thickness_m and width_m must be > 0")
-
-    @property
-    def gap_m(self) -> tuple[float, float]:
-        """(closed, open) gap between the fingers' inner faces."""
-        return (self.closed_gap_m, self.open_gap_m)
-
-    @property
-    def inner_half_span_m(self) -> float:
-        """Half the span the open fingers close on: 1.5 mm inside their faces (at least 1 mm)."""
-        return max(self.open_gap_m / 2.0 - 0.0015, 0.001)
 
 
 def finger_offset_cells(open_gap_m: float, cell_m: float) -> int:

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from moc.errors import (
     ConfigError,
+    DataError,
     MultipleObjectsError,
     NoObjectError,
     ObjectTouchesBorderError,
@@ -153,7 +154,7 @@ def _check_rgb(rgb: NDArray[np.uint8], config: ProposalConfig) -> None:
     if rgb.dtype != np.uint8:
         raise ConfigError(f"rgb must be uint8, got {rgb.dtype}")
     if min(rgb.shape[:2]) < config.cell_px:
-        raise ConfigError(f"image {rgb.shape[:2]} is smaller than one {config.cell_px} px cell")
+        raise DataError(f"image {rgb.shape[:2]} is smaller than one {config.cell_px} px cell")
 
 
 def cell_energy(rgb: NDArray[np.uint8], *, config: ProposalConfig | None = None) -> CellEnergy:

@@ -1,19 +1,27 @@
-"""The Robot protocol the whole pipeline runs on, and the human Operator beside it."""
+"""The Robot protocol the whole pipeline runs on, the human Operator beside it, and the
+truth a simulator can report (never decide) with."""
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Mapping
+from types import TracebackType
+from typing import Protocol, Self, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
 
 from moc.geometry import Pose
 from moc.robot.clock import Clock
-from moc.types import CameraIntrinsics, GripResult, Image, RangeSample
+from moc.types import CameraIntrinsics, Fingers, GripResult, Image, RangeSample, Workspace
 
 
 @runtime_checkable
 class Robot(Protocol):
     """What moc needs from an arm with a wrist camera, wrist range sensor and gripper.
 
-    Poses are table_T_hand in the table frame (origin on the table surface, z up).
+    Poses are table_T_hand in the table frame (origin on the table surface, z up). A robot
+    holds resources (a simulator, a driver connection): close() releases them, and a robot
+    is a context manager that closes on exit.
     """
 
     clock: Clock
@@ -21,6 +29,33 @@ class Robot(Protocol):
     @property
     def intrinsics(self) -> CameraIntrinsics:
         """The wrist camera's intrinsics."""
+        ...
+
+    @property
+    def hand_T_camera(self) -> Pose:
+        """Where the wrist camera sits on the hand (OpenCV camera frame), as the robot's
+        specification or hand-eye calibration gives it."""
+        ...
+
+    @property
+    def workspace(self) -> Workspace:
+        """The table region over which the hand reaches crane poses at every yaw."""
+        ...
+
+    @property
+    def max_hand_z_m(self) -> float:
+        """The highest hand height above the table at which crane poses reach the workspace."""
+        ...
+
+    @property
+    def fingers(self) -> Fingers:
+        """The gripper's fingers as they are mounted now."""
+        ...
+
+    @property
+    def finger_slots(self) -> Mapping[str, Fingers]:
+        """The fingers each slot of the gripper would give, innermost first (the Operator
+        moves them: Operator.change_fingers)."""
         ...
 
     def hand_pose(self) -> Pose:
@@ -57,6 +92,23 @@ class Robot(Protocol):
         """Close the gripper and report the finger opening and whether something is held."""
         ...
 
+    def close(self) -> None:
+        """Release the robot's resources; the robot is not used afterwards."""
+        ...
+
+    def __enter__(self) -> Self:
+        """The robot itself."""
+        ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        """close()."""
+        ...
+
 
 @runtime_checkable
 class Operator(Protocol):
@@ -70,4 +122,39 @@ class Operator(Protocol):
 
     def reset_object(self, name: str) -> None:
         """Put the named object back where it was last placed."""
+        ...
+
+    def remove_object(self, name: str) -> None:
+        """Take the named object off the table (it can be placed again later)."""
+        ...
+
+    def change_fingers(self, slot: str) -> None:
+        """Move the gripper's fingers to a slot of Robot.finger_slots (nothing if there)."""
+        ...
+
+
+@runtime_checkable
+class TruthReader(Protocol):
+    """What a simulator knows and a real workcell does not: for reports and scores only.
+
+    Jobs read it after the robot has decided, to say how well it did; tasks never see it.
+    """
+
+    def object_pose(self, name: str) -> Pose:
+        """Where the named object (as the operator placed it) truly is: table_T_object."""
+        ...
+
+    def in_hand(self, name: str) -> bool:
+        """Whether the gripper truly holds the named object."""
+        ...
+
+    def object_extents_m(self, name: str) -> tuple[float, float, float]:
+        """The named object's true bounding box (x, y, z) in its body frame."""
+        ...
+
+    def picture(
+        self, table_T_camera: Pose, *, width_px: int, height_px: int, fovy_deg: float
+    ) -> NDArray[np.uint8]:
+        """An RGB picture (H, W, 3) of the table from a camera at table_T_camera (OpenCV
+        frame), with the robot hidden: for reports."""
         ...

@@ -1,4 +1,4 @@
-"""One explicit registry of robot backends: name -> factory."""
+"""One explicit registry of robot backends: name -> a factory of Stations."""
 
 from __future__ import annotations
 
@@ -7,14 +7,17 @@ from collections.abc import Callable
 from typing import Any
 
 from moc.errors import BackendError, ConfigError
-from moc.robot.interface import Robot
+from moc.robot.station import Station
 
-RobotFactory = Callable[..., Robot]
+StationFactory = Callable[..., Station]
 
-_BACKENDS: dict[str, Callable[[], RobotFactory]] = {}
+_BACKENDS: dict[str, Callable[[], StationFactory]] = {}
+
+# The backend jobs use when none is named (`--robot` on the command line).
+DEFAULT_BACKEND = "sim"
 
 
-def register_backend(name: str, loader: Callable[[], RobotFactory]) -> None:
+def register_backend(name: str, loader: Callable[[], StationFactory]) -> None:
     """Register a backend; loader imports lazily so optional extras stay optional."""
     if name in _BACKENDS:
         raise ConfigError(f"robot backend {name!r} is already registered")
@@ -26,22 +29,22 @@ def available_backends() -> list[str]:
     return sorted(_BACKENDS)
 
 
-def create_robot(name: str, **kwargs: Any) -> Robot:
-    """Build a robot of the named backend."""
+def open_station(name: str = DEFAULT_BACKEND, **options: Any) -> Station:
+    """Open a station of the named backend (options go to its factory, e.g. seed=)."""
     if name not in _BACKENDS:
         raise ConfigError(
             f"unknown robot backend {name!r}; valid choices: {', '.join(available_backends())}"
         )
     factory = _BACKENDS[name]()
-    return factory(**kwargs)
+    return factory(**options)
 
 
-def _lazy(module: str, attribute: str) -> Callable[[], RobotFactory]:
+def _lazy(module: str, attribute: str) -> Callable[[], StationFactory]:
     """A loader importing module.attribute only when the backend is first used."""
 
-    def load() -> RobotFactory:
+    def load() -> StationFactory:
         try:
-            factory: RobotFactory = getattr(importlib.import_module(module), attribute)
+            factory: StationFactory = getattr(importlib.import_module(module), attribute)
         except ImportError as error:
             raise BackendError(
                 f"robot backend needs {module} which failed to import ({error}); "
@@ -53,4 +56,4 @@ def _lazy(module: str, attribute: str) -> Callable[[], RobotFactory]:
 
 
 # The simulator is the default robot; a real arm's driver is one more line here.
-register_backend("sim", _lazy("moc.sim.robot", "SimRobot"))
+register_backend("sim", _lazy("moc.sim.station", "open_sim_station"))

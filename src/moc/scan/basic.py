@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 
 from moc.errors import ConfigError, MocError, MultipleObjectsError, ObjectTouchesBorderError
 from moc.geometry import Pose, crane_pose
-from moc.model import BoundingBox, Crop, ObjectModel, RegistrationCrop
+from moc.model import SCAN_KINDS as MODEL_SCAN_KINDS
+from moc.model import BoundingBox, Crop, JsonValue, ObjectModel, RegistrationCrop
 from moc.perception.proposals import border_sides, calibrate_reference_level, single_object
 from moc.perception.registration import (
     centre_on_symmetry,
@@ -44,7 +45,9 @@ from moc.scan.calibration import (
 from moc.scan.plan import CropPlanConfig, RasterConfig, plan_crop_views, plan_raster_lines
 from moc.types import CameraIntrinsics, Image, RangeSample
 
-SCAN_KINDS = ("basic", "minimal")
+# The scan procedures moc runs: the model format's scan kinds (moc.model.SCAN_KINDS) but
+# "other", which marks models made some other way.
+SCAN_KINDS = tuple(k for k in MODEL_SCAN_KINDS if k != "other")
 ProgressCallback = Callable[[str, int, int], None]
 
 
@@ -500,26 +503,22 @@ class _Scanner:
 
 def run_scan(
     robot: Robot,
+    operator: Operator,
     object_name: str,
     *,
     kind: str = "basic",
     seed: int = 0,
-    operator: Operator | None = None,
     config: ScanConfig | None = None,
     progress: ProgressCallback | None = None,
     calibration_cache_dir: Path | str | None = None,
 ) -> ScanData:
     """Run the scan procedure (no model building); see the module docstring for the phases.
 
-    The operator (default robot.operator) places the object; kind is "basic" or "minimal".
+    The operator places the object; kind is "basic" or "minimal".
     """
     cfg = replace(config or ScanConfig(), kind=kind)
     if calibration_cache_dir is not None:
         cfg = replace(cfg, calibration_cache_dir=str(calibration_cache_dir))
-    if operator is None:
-        operator = getattr(robot, "operator", None)
-        if operator is None:
-            raise ConfigError("a scan needs an operator to place the object; pass operator=")
     scanner = _Scanner(robot, operator, cfg, seed, progress)
     previous = (robot.clock.phase, operator.clock.phase)
     try:
@@ -560,36 +559,52 @@ def run_scan(
 
 def scan_object(
     robot: Robot,
+    operator: Operator,
     object_name: str,
     *,
     kind: str = "basic",
     seed: int = 0,
-    operator: Operator | None = None,
     config: ScanConfig | None = None,
     progress: ProgressCallback | None = None,
     calibration_cache_dir: Path | str | None = None,
+    supersedes: str | None = None,
 ) -> ScanResult:
-    """Scan an object (run_scan) and build its model (moc.scan.build.build_model)."""
-    from moc.scan.build import build_model
-
+    """Scan an object (run_scan) and build its model (build_scan)."""
     wall_start = time.perf_counter()
     data = run_scan(
         robot,
+        operator,
         object_name,
         kind=kind,
         seed=seed,
-        operator=operator,
         config=config,
         progress=progress,
         calibration_cache_dir=calibration_cache_dir,
     )
+    return build_scan(data, wall_start_s=wall_start, progress=progress, supersedes=supersedes)
+
+
+def build_scan(
+    data: ScanData,
+    *,
+    wall_start_s: float,
+    progress: ProgressCallback | None = None,
+    supersedes: str | None = None,
+    extra_attributes: Mapping[str, JsonValue] | None = None,
+) -> ScanResult:
+    """The model of a scan run since wall_start_s (perf_counter), with its timings.
+
+    supersedes and extra_attributes go into the model (moc.scan.build.build_model).
+    """
+    from moc.scan.build import build_model
+
     if progress is not None:
         progress("build", 0, 1)
     build_start = time.perf_counter()
-    model = build_model(data)
+    model = build_model(data, supersedes=supersedes, extra_attributes=extra_attributes)
     build_s = time.perf_counter() - build_start
     if progress is not None:
         progress("build", 1, 1)
     return ScanResult(
-        data=data, model=model, wall_time_s=time.perf_counter() - wall_start, build_time_s=build_s
+        data=data, model=model, wall_time_s=time.perf_counter() - wall_start_s, build_time_s=build_s
     )

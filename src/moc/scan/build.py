@@ -75,8 +75,14 @@ def build_model(
     name: str | None = None,
     detector: Detector | None = None,
     config: BuildConfig | None = None,
+    supersedes: str | None = None,
+    extra_attributes: Mapping[str, JsonValue] | None = None,
 ) -> ObjectModel:
-    """The object model of a scan: crops, registration, depth + grasps (basic), detector cache."""
+    """The object model of a scan: crops, registration, depth + grasps (basic), detector cache.
+
+    supersedes: the model id of an earlier scan of the same object (the new model is its
+    next version); extra_attributes are added to the model's attributes (a job's notes).
+    """
     cfg = config or BuildConfig()
     depth = _depth(data, cfg)
     grasps = GraspData()
@@ -108,6 +114,7 @@ def build_model(
     }
     if data.object_top_z_m is not None:
         attributes["object_top_z_m"] = float(data.object_top_z_m - cal.table_z_m)
+    attributes.update(extra_attributes or {})
     metadata = ModelMetadata(
         name=name or data.object_name,
         robot=data.robot_id,
@@ -120,6 +127,7 @@ def build_model(
             for phase, t in data.phases.items()
         ),
         attributes=attributes,
+        supersedes=supersedes,
     )
     return ObjectModel(
         metadata=metadata,

@@ -21,13 +21,12 @@ scanning); the torso and pedestal are one static body. Frames:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from moc.errors import ConfigError
 from moc.geometry import FloatArray, Pose, matrix_to_quat
-from moc.perception.grasps import Fingers
+from moc.types import Fingers, Workspace
 
 JOINT_NAMES: tuple[str, ...] = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 
@@ -192,20 +191,6 @@ hand_T_range = Pose(
         [_RANGE_IN_GRIPPER[0], _RANGE_IN_GRIPPER[1], _RANGE_IN_GRIPPER[2] - HAND_SITE_Z_M]
     )
 )
-
-
-@dataclass(frozen=True, kw_only=True)
-class Workspace:
-    """An axis-aligned x/y region of the table frame, metres."""
-
-    x_min_m: float
-    x_max_m: float
-    y_min_m: float
-    y_max_m: float
-
-    def contains(self, x_m: float, y_m: float) -> bool:
-        """Whether (x, y) lies inside the region."""
-        return self.x_min_m <= x_m <= self.x_max_m and self.y_min_m <= y_m <= self.y_max_m
 
 
 # Crane poses are reachable at any yaw over this region for hand heights 0.02 to

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import FloatArray, Pose, crane_pose
-from moc.perception.grasps import Fingers
 from moc.robot.clock import Clock, TimeModel, joint_move_time_s
+from moc.robot.lifecycle import Closes
 from moc.sim import baxter
 from moc.sim.ik import IKSolver
 from moc.sim.workcell import SimConfig, Workcell
-from moc.types import CameraIntrinsics, GripResult, Image, RangeSample
+from moc.types import CameraIntrinsics, Fingers, GripResult, Image, RangeSample, Workspace
 
 # Where the arm starts: a crane pose over the middle of the workspace.
 HOME_POSE = crane_pose(0.0, 0.0, 0.40, 0.0)
@@ -125,7 +126,7 @@ class SimOperator:
         self.clock.advance(self.RESET_TIME_S)
 
 
-class SimRobot:
+class SimRobot(Closes):
     """Baxter's right arm in MuJoCo behind the moc.robot.Robot interface.
 
     Robot time follows moc.robot.TimeModel and Baxter's joint speed limits; free-space moves
@@ -319,6 +320,36 @@ class SimRobot:
     def fingers(self) -> Fingers:
         """The gripper's fingers as they are now mounted."""
         return baxter.finger_geometry(self.workcell.config.finger_closed_width_m)
+
+    @property
+    def finger_slots(self) -> Mapping[str, Fingers]:
+        """The fingers of every slot of Baxter's gripper, innermost first."""
+        innermost = self.operator.innermost_gap_m
+        return {
+            slot: baxter.finger_geometry(
+                baxter.finger_slot_gap_m(slot, innermost_closed_gap_m=innermost)
+            )
+            for slot in baxter.FINGER_SLOTS
+        }
+
+    @property
+    def hand_T_camera(self) -> Pose:
+        """Where the wrist camera sits on the hand (Baxter's camera mount)."""
+        return baxter.hand_T_camera
+
+    @property
+    def workspace(self) -> Workspace:
+        """The region where the simulated arm reaches crane poses at every yaw."""
+        return baxter.WORKSPACE
+
+    @property
+    def max_hand_z_m(self) -> float:
+        """The highest hand height at which crane poses reach the whole workspace."""
+        return baxter.WORKSPACE_MAX_HAND_Z_M
+
+    def close(self) -> None:
+        """Release the MuJoCo workcell (its renderer)."""
+        self.workcell.close()
 
     def open_gripper(self) -> None:
         """Open the gripper fully (physics runs, so a held object drops)."""

@@ -2,15 +2,16 @@
 
 For training and benchmarking the detector at scale: the same camera model (SimConfig
 intrinsics, the wrist camera's orientation in a crane pose) placed directly at a
-table_T_camera, with optional lighting changes, and the crop box either from the real
-proposal pipeline (moc.perception.proposals.single_object) or from the object's projected
-ground-truth bounding box.
+table_T_camera, with optional lighting changes, and the crop box either from the caller's
+proposal function (for example moc.perception.proposals.single_object: the simulator does
+not decide, so it does not import perception) or from the object's projected ground-truth
+bounding box.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Literal
@@ -21,7 +22,6 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError
 from moc.geometry import Pose, crane_pose
 from moc.model import BoundingBox
-from moc.perception.proposals import single_object
 from moc.sim.baxter import hand_T_camera
 from moc.sim.workcell import Workcell
 from moc.types import CameraIntrinsics
@@ -214,22 +214,26 @@ def render_view(
     table_T_camera: Pose,
     *,
     light: Lighting | None = None,
-    crop: CropSource = "proposal",
+    crop: CropSource = "truth",
+    propose: Callable[[NDArray[np.uint8]], BoundingBox] | None = None,
     margin_px: int = 4,
     keep_image: bool = False,
 ) -> ObjectView:
     """Render the wrist camera's full frame at table_T_camera and crop the object.
 
-    crop="proposal" uses moc.perception.proposals.single_object on the frame (the real
-    pipeline; its errors propagate), "truth" the projected ground-truth box (for
-    measuring the detector apart from the proposals).
+    crop="proposal" crops the box propose(frame) gives (the real pipeline, e.g.
+    moc.perception.proposals.single_object; its errors propagate), "truth" the projected
+    ground-truth box (for measuring the detector apart from the proposals).
     """
     if crop not in CROP_SOURCES:
         raise ConfigError(f"crop must be one of {', '.join(CROP_SOURCES)}, got {crop!r}")
+    if crop == "proposal" and propose is None:
+        raise ConfigError('crop="proposal" needs propose=, the function giving the box')
     with lighting(workcell, light or DEFAULT_LIGHTING):
         rgb = workcell.render(table_T_camera, show_robot=False)
     if crop == "proposal":
-        box, source = single_object(rgb), "proposal"
+        assert propose is not None
+        box, source = propose(rgb), "proposal"
     else:
         box, source = (
             footprint_box(workcell, instance, table_T_camera, margin_px=margin_px),

@@ -22,8 +22,9 @@ from moc.errors import CollisionError, ConfigError
 from moc.fileio import moc_cache_dir, write_png_atomic
 from moc.geometry import FloatArray, Pose, rot_z
 from moc.sim import baxter
-from moc.sim.baxter import WORKSPACE, Workspace
+from moc.sim.baxter import WORKSPACE
 from moc.sim.objects import VISUAL_GROUP, ObjectSpec, load_object
+from moc.types import Workspace
 
 __all__ = ["WORKSPACE", "SimConfig", "Workcell", "Workspace", "table_texture_path"]
 

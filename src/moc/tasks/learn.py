@@ -163,7 +163,7 @@ def learn_grasps(
                 outcome="success" if result.success else "failure",
                 robot_time_s=result.robot_time_s,
                 timestamp=datetime.now(UTC),
-                evidence={"outcome": result.outcome, **result.evidence},
+                evidence={"outcome": result.outcome.value, **result.evidence},
             )
         )
         made += 1

@@ -18,6 +18,7 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import cv2
 import numpy as np
@@ -33,7 +34,6 @@ from moc.errors import (
 from moc.geometry import Pose, crane_pose, crane_yaw, wrap_angle
 from moc.model import DepthData, GraspProposal, ObjectModel
 from moc.perception.grasps import (
-    Fingers,
     finger_clearance_m,
     fitting_proposals,
     object_frame,
@@ -42,19 +42,21 @@ from moc.perception.grasps import (
 from moc.perception.registration import planar_pose, registered_frame
 from moc.robot import Robot
 from moc.tasks.servo import ServoResult, servo_to_object
+from moc.types import Fingers
 
-# success: held after the lift and the shake. not_detected: the object was not found (or not
-# localized); unreachable: the arm cannot reach the grasp; jammed: the hand was stopped on
-# the way down (a finger on the object); missed: the fingers closed on nothing; slipped: the
-# object was held at first and lost during the lift or the shake.
-PICK_OUTCOMES: tuple[str, ...] = (
-    "success",
-    "not_detected",
-    "unreachable",
-    "jammed",
-    "missed",
-    "slipped",
-)
+
+class PickOutcome(StrEnum):
+    """How a pick ended (a str, so reports and YAML carry the plain word)."""
+
+    SUCCESS = "success"  # held after the lift and the shake
+    NOT_DETECTED = "not_detected"  # the object was not found (or not localized)
+    UNREACHABLE = "unreachable"  # the arm cannot reach the grasp
+    JAMMED = "jammed"  # the hand was stopped on the way down (a finger on the object)
+    MISSED = "missed"  # the fingers closed on nothing
+    SLIPPED = "slipped"  # held at first and lost during the lift or the shake
+
+
+PICK_OUTCOMES: tuple[str, ...] = tuple(PickOutcome)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -119,7 +121,7 @@ class PickConfig:
 class PickResult:
     """How a pick ended, the grasp it used (in the table frame), its robot time and evidence."""
 
-    outcome: str  # one of PICK_OUTCOMES
+    outcome: PickOutcome
     grasp_index: int | None
     table_T_grasp: Pose | None  # hand pose at the grasp (crane, fingertips at its z)
     table_T_model: Pose | None  # the model frame now, from the servo
@@ -129,7 +131,7 @@ class PickResult:
     @property
     def success(self) -> bool:
         """Whether the robot judged that it holds the object."""
-        return self.outcome == "success"
+        return self.outcome is PickOutcome.SUCCESS
 
 
 def table_T_model_from_servo(model: ObjectModel, servo: ServoResult) -> Pose:
@@ -196,7 +198,7 @@ def execute_grasp(
     *,
     object_top_z_m: float,
     config: PickConfig | None = None,
-) -> tuple[str, dict[str, float | bool | str | None]]:
+) -> tuple[PickOutcome, dict[str, float | bool | str | None]]:
     """Open, approach above the object, descend, close, lift and shake; (outcome, evidence).
 
     The outcome is judged from the finger opening only (pick adds a look with the camera);
@@ -210,25 +212,25 @@ def execute_grasp(
     try:
         robot.move_hand(approach)
     except UnreachableError:
-        return "unreachable", evidence
+        return PickOutcome.UNREACHABLE, evidence
     try:
         robot.move_hand(table_T_grasp, speed=0.5)
     except UnreachableError:
-        return "unreachable", evidence
+        return PickOutcome.UNREACHABLE, evidence
     except CollisionError:
         robot.move_hand(approach)
-        return "jammed", evidence
+        return PickOutcome.JAMMED, evidence
     reached_z = float(robot.hand_pose().position_m[2])
     evidence["descent_gap_m"] = round(reached_z - grasp_z, 4)
     if reached_z - grasp_z > cfg.jam_tolerance_m:
         robot.move_hand(approach)
-        return "jammed", evidence
+        return PickOutcome.JAMMED, evidence
     grip = robot.close_gripper()
     evidence["closed_width_m"] = round(grip.width_m, 4)
     if not grip.holding:
         robot.open_gripper()
         robot.move_hand(approach)
-        return "missed", evidence
+        return PickOutcome.MISSED, evidence
     lifted = _raised(table_T_grasp, cfg.lift_m)
     robot.move_hand(lifted, speed=0.5)
     if cfg.shake_m > 0:
@@ -244,8 +246,8 @@ def execute_grasp(
     evidence["lifted_range_m"] = None if reading is None else round(reading, 4)
     if not held.holding:
         robot.open_gripper()
-        return "slipped", evidence
-    return "success", evidence
+        return PickOutcome.SLIPPED, evidence
+    return PickOutcome.SUCCESS, evidence
 
 
 def servo_view(robot: Robot, servo: ServoResult) -> NDArray[np.float32]:
@@ -399,12 +401,12 @@ def pick(
     target = _hand_pose_below(grasp, table_T_model, top_z, cfg)
     before = servo_view(robot, servo) if cfg.look_back else None
     outcome, evidence = execute_grasp(robot, target, object_top_z_m=top_z, config=cfg)
-    if outcome == "success" and before is not None:
+    if outcome is PickOutcome.SUCCESS and before is not None:
         change = view_change(before, servo_view(robot, servo))
         evidence["camera_view_change"] = round(change, 4)
         if change < cfg.look_back_min_change:
             robot.open_gripper()
-            outcome = "missed"
+            outcome = PickOutcome.MISSED
     return PickResult(
         outcome=outcome,
         grasp_index=grasp_index,
@@ -480,7 +482,11 @@ def locate_and_pick(
     try:
         servo = servo_at_heights(robot, model, start_xy_m, [height_m, *fallback_heights_m])
     except (LocalizationError, UnreachableError) as error:
-        outcome = "not_detected" if isinstance(error, LocalizationError) else "unreachable"
+        outcome = (
+            PickOutcome.NOT_DETECTED
+            if isinstance(error, LocalizationError)
+            else PickOutcome.UNREACHABLE
+        )
         failed = PickResult(
             outcome=outcome,
             grasp_index=None,

@@ -15,14 +15,12 @@ from moc.perception.detector import PART_NAMES, Detector, Match, table_metres_pe
 from moc.perception.proposals import border_sides, propose_objects
 from moc.perception.registration import pixel_ray_table
 from moc.robot import Robot
+from moc.tasks.heights import camera_above_hand_m
 from moc.types import Image
 
 # Detection views at the basic scan's crop height, so objects appear at the scale the
 # detector was trained on.
 DETECT_CAMERA_HEIGHT_M = 0.40
-# The camera sits about this far above the fingertip point on the simulated Baxter; the
-# true offset is read from each image, so this only sets the view height approximately.
-_CAMERA_ABOVE_HAND_M = 0.105
 # Two detections closer than this on the table are the same object seen twice.
 _SAME_OBJECT_M = 0.04
 # ... and so are two whose table footprints overlap this much (intersection over union):
@@ -226,11 +224,14 @@ def detect_objects(
     merged: list[Detection] = []
     whole: list[Detection] = []
     camera_off_hand_xy = np.zeros(2)  # where the camera sits beside the hand (yaw 0)
+    # The robot's nominal camera mount sets the view height; each image reports where the
+    # camera really was.
+    above_hand_m = camera_above_hand_m(robot)
 
     def look(x_m: float, y_m: float, view: int) -> list[tuple[float, float]]:
         """Detect with the hand over (x, y); the re-centring points of the boxes it cut."""
         nonlocal camera_off_hand_xy
-        robot.move_hand(crane_pose(x_m, y_m, camera_height_m - _CAMERA_ABOVE_HAND_M, 0.0))
+        robot.move_hand(crane_pose(x_m, y_m, camera_height_m - above_hand_m, 0.0))
         image = robot.camera()
         camera_off_hand_xy = image.table_T_camera.position_m[:2] - robot.hand_pose().position_m[:2]
         found, cut = _detect_and_cut(image, detector, view=view, reference_level=reference_level)

@@ -40,6 +40,7 @@ from moc.perception.registration import (
     texture_height_m,
 )
 from moc.robot import Robot
+from moc.tasks.heights import camera_above_hand_m
 from moc.types import Image
 
 # Limits of the learned gain (image offset at the table per metre of real offset): 1 for
@@ -49,7 +50,6 @@ _GAIN_MIN = 0.8
 _GAIN_MAX = 3.0
 # The camera must move at least this far between two views for a secant gain estimate.
 _GAIN_MIN_MOVE_M = 0.004
-_CAMERA_ABOVE_HAND_GUESS_M = 0.105
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -208,12 +208,12 @@ def servo_to_object(
     camera_z_m = table_z_m + template.height_m
     start_time_s = robot.clock.now_s
     chosen = [template]
-    # Sim Baxter's camera sits ~0.105 m above the fingertip point; a first guess only, the
-    # real offset is read off the first image and the height corrected if needed.
+    # The robot's nominal camera mount is a first guess only: the real offset is read off
+    # the first image and the height corrected if needed.
 
     # First view: the hand over the start point, at the height that puts the camera at the
     # template's height (the camera's offset is not known yet; a crane pose keeps it level).
-    hand_z_m = camera_z_m - _CAMERA_ABOVE_HAND_GUESS_M
+    hand_z_m = camera_z_m - camera_above_hand_m(robot)
     robot.move_hand(crane_pose(start_xy_m[0], start_xy_m[1], hand_z_m, yaw_rad))
     image = robot.camera()
     hand = robot.hand_pose()

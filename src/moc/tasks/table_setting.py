@@ -29,9 +29,13 @@ from moc.geometry import FloatArray, Pose, wrap_angle
 from moc.model import ObjectModel
 from moc.perception.grasps import largest_patch
 from moc.perception.registration import planar_pose
+from moc.types import Workspace
 
 # The operator scans every object at this yaw of its standard orientation (see above).
 SCAN_YAW_RAD = 0.0
+# Where the operator may put the objects: inside the simulated Baxter's reach for the
+# servo's views and the grasps (a little beyond its workspace, which holds every yaw).
+SETTING_AREA = Workspace(x_min_m=-0.12, x_max_m=0.30, y_min_m=-0.40, y_max_m=0.34)
 GOAL_RADIUS_M = 0.03
 GOAL_YAW_RAD = math.radians(15.0)
 NEAR_RADIUS_M = 0.10

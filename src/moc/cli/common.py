@@ -1,0 +1,123 @@
+"""What every `moc` subcommand shares: the command record, --robot and --server arguments,
+progress lines and summaries."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from moc.errors import ConfigError
+
+if TYPE_CHECKING:
+    from moc.client import Client
+
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Command:
+    """One subcommand: its words, help, an example, how to add arguments and what it runs."""
+
+    words: tuple[str, ...]
+    help: str
+    example: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Handler
+
+
+def robot_arg(parser: argparse.ArgumentParser) -> None:
+    """--robot: the robot backend from the registry (moc.robot.available_backends)."""
+    from moc.robot import DEFAULT_BACKEND, available_backends
+
+    parser.add_argument(
+        "--robot",
+        choices=available_backends(),
+        default=DEFAULT_BACKEND,
+        help=f"robot backend (default {DEFAULT_BACKEND}: the simulated Baxter workcell)",
+    )
+
+
+def progress_printer(enabled: bool) -> Callable[[str, int, int], None] | None:
+    """A progress callback drawing one updating line per phase on stderr."""
+    if not enabled:
+        return None
+    last: dict[str, int] = {}
+
+    def report(phase: str, done: int, total: int) -> None:
+        if last.get(phase) == done:
+            return
+        last[phase] = done
+        width = 30
+        filled = width if total <= 0 else int(width * done / total)
+        end = "\n" if done >= total else ""
+        print(
+            f"\r  {phase:<13}[{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
+            end=end,
+            file=sys.stderr,
+            flush=True,
+        )
+
+    return report
+
+
+def print_summary(summary: dict[str, object], *, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary, indent=2, sort_keys=True))
+        return
+    width = max(len(k) for k in summary)
+    for key, value in summary.items():
+        text = f"{value:.4g}" if isinstance(value, float) else str(value)
+        print(f"  {key:<{width}}  {text}")
+
+
+def remote_args(parser: argparse.ArgumentParser, *, token: bool) -> None:
+    """--server (and --token): which object database, as whom (env MOC_SERVER, MOC_TOKEN)."""
+    parser.add_argument(
+        "--server", default=os.environ.get("MOC_SERVER"), help="server URL (env MOC_SERVER)"
+    )
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("MOC_TOKEN"),
+        help="lab API token (env MOC_TOKEN)" + ("" if token else "; only for private servers"),
+    )
+    parser.add_argument(
+        "--retries", type=int, default=6, help="tries per request before giving up (default 6)"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def client_from_args(args: argparse.Namespace, *, need_token: bool) -> Client:
+    from moc.client import Client, RetryPolicy
+
+    if not args.server:
+        raise ConfigError("no server: pass --server URL or set MOC_SERVER")
+    if need_token and not args.token:
+        raise ConfigError("no token: pass --token T or set MOC_TOKEN (moc token create --lab NAME)")
+    if args.retries < 1:
+        raise ConfigError(f"--retries must be >= 1, got {args.retries}")
+    return Client(
+        args.server,
+        token=args.token,
+        retry=RetryPolicy(attempts=args.retries),
+        progress=byte_progress(not args.quiet and not args.json),
+    )
+
+
+def byte_progress(enabled: bool) -> Callable[[str, int, int], None] | None:
+    """A progress callback for transfers (bytes shown in MiB)."""
+    bar = progress_printer(enabled)
+    if bar is None:
+        return None
+
+    def report(phase: str, done: int, total: int) -> None:
+        scale = 1 << 20
+        bar(f"{phase} MiB", -(-done // scale), -(-total // scale))
+
+    return report

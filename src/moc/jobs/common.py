@@ -1,0 +1,106 @@
+"""What every job shares: reports as dataclasses, the model's object, finding it on the table."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from moc.errors import ConfigError, NotFoundError
+from moc.jobs.layouts import random_placements
+from moc.model import ObjectModel
+from moc.perception.detector import Detector
+from moc.robot import Station
+from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
+
+ProgressCallback = Callable[[str, int, int], None]
+
+# Where a scan on a backend with truth records the object's true pose (for scoring later
+# runs, never for decisions).
+TRUTH_KEY = "sim_truth"
+# What a report says in place of truth on a backend that has none (a real arm).
+NO_TRUTH = "unknown: the robot backend has no truth reader"
+
+
+class Report:
+    """A job's result: a frozen dataclass whose fields are its report (to_dict for JSON)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report as plain JSON values, fields in their declared order."""
+        assert dataclasses.is_dataclass(self)
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.to_dict() if isinstance(value, Report) else value
+        return out
+
+
+def model_object(model: ObjectModel) -> str:
+    """The object a model was scanned of (its `object` attribute, else its name)."""
+    return str(model.metadata.attributes.get("object", model.metadata.name))
+
+
+def model_label(model: ObjectModel, taken: set[str]) -> str:
+    """A detector label for the model: its name, made unique with its id's start."""
+    label = model.metadata.name
+    if label in taken:
+        label = f"{label}#{model.metadata.id[:8]}"
+    taken.add(label)
+    return label
+
+
+def workspace_views(station: Station) -> list[tuple[float, float]]:
+    """The overhead view points covering the robot's workspace."""
+    area = station.robot.workspace
+    return overhead_view_points((area.x_min_m, area.x_max_m), (area.y_min_m, area.y_max_m))
+
+
+def place_and_detect(
+    station: Station, model: ObjectModel, name: str, rng: np.random.Generator
+) -> tuple[float, float]:
+    """The operator puts name at a random pose; the robot finds it with the model's detector."""
+    (x, y, yaw) = random_placements(1, rng, area=station.robot.workspace, margin_m=0.05)[0]
+    station.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+    detector = Detector()
+    add_model_to_detector(detector, model, label=model.metadata.name)
+    found = detect_objects(station.robot, detector, workspace_views(station))
+    if not found:
+        raise NotFoundError(f"no object found on the table where {name} was put")
+    return found[0].xy_m
+
+
+def grasp_summary(model: ObjectModel, index: int) -> dict[str, object]:
+    """A proposal as JSON: its index and model-frame (x, y, θ), score and learned estimate."""
+    grasp = model.grasps.proposals[index]
+    estimate = next((e for e in model.grasps.estimates if e.grasp_index == index), None)
+    return {
+        "index": index,
+        "x_m": round(grasp.x_m, 4),
+        "y_m": round(grasp.y_m, 4),
+        "theta_deg": round(math.degrees(grasp.theta_rad), 1),
+        "score": round(grasp.score, 3),
+        "finger_gap_m": None if grasp.finger_gap_m is None else list(grasp.finger_gap_m),
+        "learned": None
+        if estimate is None
+        else {
+            "successes": estimate.successes,
+            "failures": estimate.failures,
+            "mean": round(estimate.mean, 3),
+        },
+    }
+
+
+def require(
+    model: ObjectModel, path: object, *, registration: bool, grasps: bool, verb: str
+) -> None:
+    """ConfigError naming what the model at path lacks for the job (verb: to pick, ...)."""
+    missing = []
+    if registration and not model.registration:
+        missing.append("registration crops")
+    if grasps and not model.grasps.proposals:
+        missing.append("grasp proposals")
+    if missing:
+        raise ConfigError(f"model {path} needs {' and '.join(missing)} {verb}")

@@ -1,0 +1,86 @@
+"""The scan job: scan an object on a robot built by name and write its model folder."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from moc.errors import ConfigError
+from moc.fileio import moc_cache_dir
+from moc.jobs.common import NO_TRUTH, TRUTH_KEY, ProgressCallback, Report
+from moc.model import JsonValue, write_model
+from moc.robot import DEFAULT_BACKEND, open_station
+from moc.scan.basic import build_scan, run_scan
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScanReport(Report):
+    """Where the model went, its id, and the scan's summary (moc.scan.basic.ScanResult)."""
+
+    model: str
+    model_id: str
+    summary: dict[str, Any]
+    truth: str | None = None  # NO_TRUTH when the backend has no truth reader
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields `moc scan --json` prints: model, model_id, then the summary's."""
+        out: dict[str, Any] = {"model": self.model, "model_id": self.model_id, **self.summary}
+        if self.truth is not None:
+            out["truth"] = self.truth
+        return out
+
+
+def scan_job(
+    *,
+    object_name: str,
+    kind: str,
+    out: Path,
+    seed: int = 0,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+    supersedes: str | None = None,
+    robot: str = DEFAULT_BACKEND,
+) -> ScanReport:
+    """Scan object_name on the named robot backend and write the model folder at out.
+
+    supersedes: the model id of an earlier scan of the same object; the new model is then
+    its next version (on the object database too). On a backend with truth, the object's
+    true pose at scan time is kept in the model (TRUTH_KEY) for scoring later runs.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise ConfigError(f"{out} already exists; pass --force to replace it")
+    with open_station(robot, seed=seed) as station:
+        wall_start = time.perf_counter()
+        data = run_scan(
+            station.robot,
+            station.operator,
+            object_name,
+            kind=kind,
+            seed=seed,
+            progress=progress,
+            calibration_cache_dir=moc_cache_dir() / "calibration",
+        )
+        extra: dict[str, JsonValue] = {}
+        if station.truth is not None:
+            pose = station.truth.object_pose(object_name)
+            extra[TRUTH_KEY] = {
+                "note": "simulator ground truth at scan time, for scoring only",
+                "table_T_object": {k: list(v) for k, v in pose.to_dict().items()},
+            }
+    result = build_scan(
+        data,
+        wall_start_s=wall_start,
+        progress=progress,
+        supersedes=supersedes,
+        extra_attributes=extra,
+    )
+    path = write_model(result.model, out, overwrite=overwrite)
+    return ScanReport(
+        model=str(path),
+        model_id=result.model.metadata.id,
+        summary=result.summary(),
+        truth=None if extra else NO_TRUTH,
+    )
