@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote, urlencode
 
-from fastapi import FastAPI, Request
+from fastapi import APIRouter, Request
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import HTMLResponse, Response
 from jinja2 import Environment, FileSystemLoader
@@ -28,6 +28,7 @@ from moc.model.schema import check_model_id
 from moc.server.api import API
 from moc.server.catalog import MAX_PAGE, Catalog
 from moc.server.db import DatabaseError
+from moc.server.deps import CatalogDep
 from moc.server.ingest import RequestError
 
 TEMPLATES = Path(__file__).with_name("templates")
@@ -289,17 +290,10 @@ def _list(value: object) -> list[Any]:
     return list(value) if isinstance(value, list) else []
 
 
-def model_view(record: Mapping[str, Any]) -> dict[str, Any]:
-    """What a model version's page shows, from Catalog.get_version's record."""
-    model_id: str = record["model_id"]
-    summary = _dict(record.get("summary"))
-    files = sorted(_list(record.get("files")), key=lambda f: f["path"])
-    paths = {f["path"] for f in files}
-    crops = [
-        {"name": Path(f["path"]).stem, "url": file_url(model_id, f["path"])}
-        for f in files
-        if f["path"].startswith("crops/") and f["path"].endswith(".png")
-    ]
+def _registration_view(
+    model_id: str, summary: Mapping[str, Any], paths: set[str]
+) -> list[dict[str, Any]]:
+    """The registration pictures a model's page shows, with their heights when known."""
     registration = []
     listed = _list(summary.get("registration"))
     if not listed:  # a summary without the list: the pictures, heights unknown
@@ -316,12 +310,11 @@ def model_view(record: Mapping[str, Any]) -> dict[str, Any]:
                     "m_per_px": entry.get("m_per_px"),
                 }
             )
-    depth = _dict(summary.get("depth")) or None
-    if depth is not None:
-        picture = depth.get("picture")
-        depth["url"] = (
-            file_url(model_id, picture) if isinstance(picture, str) and picture in paths else None
-        )
+    return registration
+
+
+def _grasps_view(record: Mapping[str, Any], summary: Mapping[str, Any]) -> dict[str, Any]:
+    """A model's grasp experience for its page: counts, rates, the proposals tried."""
     grasps = _dict(summary.get("grasps"))
     attempts = int(grasps.get("attempts", record.get("grasp_attempts", 0)) or 0)
     successes = int(grasps.get("successes", record.get("grasp_successes", 0)) or 0)
@@ -339,6 +332,33 @@ def model_view(record: Mapping[str, Any]) -> dict[str, Any]:
                 "rate": format_rate(t.get("successes", 0), n),
                 "estimate": "—" if mean is None else f"{100.0 * float(mean):.0f} %",
             }
+        )
+    return {
+        "proposals": int(grasps.get("proposals", 0) or 0),
+        "attempts": attempts,
+        "successes": successes,
+        "rate": format_rate(successes, attempts),
+        "chosen_index": grasps.get("chosen_index"),
+        "tried": tried,
+    }
+
+
+def model_view(record: Mapping[str, Any]) -> dict[str, Any]:
+    """What a model version's page shows, from Catalog.get_version's record."""
+    model_id: str = record["model_id"]
+    summary = _dict(record.get("summary"))
+    files = sorted(_list(record.get("files")), key=lambda f: f["path"])
+    paths = {f["path"] for f in files}
+    crops = [
+        {"name": Path(f["path"]).stem, "url": file_url(model_id, f["path"])}
+        for f in files
+        if f["path"].startswith("crops/") and f["path"].endswith(".png")
+    ]
+    depth = _dict(summary.get("depth")) or None
+    if depth is not None:
+        picture = depth.get("picture")
+        depth["url"] = (
+            file_url(model_id, picture) if isinstance(picture, str) and picture in paths else None
         )
     versions = [
         {
@@ -364,16 +384,9 @@ def model_view(record: Mapping[str, Any]) -> dict[str, Any]:
         "tag_links": [{"tag": t, "url": list_url(q=t)} for t in record.get("tags") or []],
         "files": [{**f, "url": file_url(model_id, f["path"])} for f in files],
         "crops": crops,
-        "registration": registration,
+        "registration": _registration_view(model_id, summary, paths),
         "depth": depth,
-        "grasps": {
-            "proposals": int(grasps.get("proposals", 0) or 0),
-            "attempts": attempts,
-            "successes": successes,
-            "rate": format_rate(successes, attempts),
-            "chosen_index": grasps.get("chosen_index"),
-            "tried": tried,
-        },
+        "grasps": _grasps_view(record, summary),
         "versions": versions,
         "version_count": len(versions),
         "latest": latest,
@@ -418,100 +431,115 @@ def _wants_html(request: Request) -> bool:
 _ENV = make_environment()
 
 
-def add_web_routes(app: FastAPI, catalog: Catalog) -> None:
-    """Add the website's pages to app: /, /objects/{id}, /models/{id}, and HTML 404s."""
-    env = make_environment()
+router = APIRouter(include_in_schema=False)
 
-    def render(name: str, context: dict[str, Any], status: int = 200) -> HTMLResponse:
-        html = env.get_template(name).render(**context)
-        return HTMLResponse(html, status_code=status)
 
-    def error_page(status: int, title: str, message: str) -> HTMLResponse:
-        response = render(
-            "error.html", {"status": status, "title": title, "message": message}, status
-        )
-        if status == 401:
-            response.headers["WWW-Authenticate"] = "Bearer"
-        return response
+def _render(name: str, context: dict[str, Any], status: int = 200) -> HTMLResponse:
+    """The page template name renders with context, answered with status."""
+    html = _ENV.get_template(name).render(**context)
+    return HTMLResponse(html, status_code=status)
 
-    def check_reader(request: Request) -> None:
-        """PageError 401 unless reads are public or the request has a valid lab token."""
-        if request.app.state.settings.public_reads:
-            return
-        scheme, _, token = request.headers.get("authorization", "").partition(" ")
-        if scheme.lower() == "bearer" and catalog.lab_for_token(token.strip()) is not None:
-            return
-        raise PageError(
-            401,
-            "Sign-in needed",
-            "Reading this server needs a lab's API token (Authorization: Bearer …); "
-            "the website has no sign-in page yet.",
-        )
 
-    def guarded(request: Request, build: Callable[[], Response]) -> Response:
-        """build()'s page, or the error page for what it (or the reader check) refused."""
-        try:
-            check_reader(request)
-            return build()
-        except PageError as exc:
-            return error_page(exc.status, exc.title, exc.message)
-        except RequestError as exc:
-            title = {404: "Not found", 401: "Sign-in needed"}.get(exc.status, "Bad request")
-            # The catalog's own words, as the API gives them: they name the id or parameter.
-            return error_page(exc.status, title, str(exc))
-        except DatabaseError as exc:
-            return error_page(503, "Database unavailable", str(exc))
+def _error_page(status: int, title: str, message: str) -> HTMLResponse:
+    """The website's error page (with the WWW-Authenticate a 401 must carry)."""
+    response = _render("error.html", {"status": status, "title": title, "message": message}, status)
+    if status == 401:
+        response.headers["WWW-Authenticate"] = "Bearer"
+    return response
 
-    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
-    def index(request: Request) -> Response:
-        def build() -> Response:
-            query = parse_list_query(request.query_params)
-            found = catalog.search(
-                query=query.q,
-                lab=query.lab or None,
-                robot=query.robot or None,
-                scan_kind=query.scan_kind or None,
-                has_experiences=query.has_experiences,
-                since=query.since,
-                limit=query.limit,
-                cursor=query.cursor or None,
-            )
-            next_cursor = found["next_cursor"]
-            context = {
-                "query": query,
-                "stats": catalog.stats(),
-                "items": [card_view(r) for r in found["items"]],
-                "next_url": list_url(**query.params(cursor=next_cursor)) if next_cursor else None,
-                "first_url": list_url(**query.params()) if query.cursor else None,
-            }
-            return render("index.html", context)
 
-        return guarded(request, build)
+def _check_reader(request: Request, catalog: Catalog) -> None:
+    """PageError 401 unless reads are public or the request has a valid lab token."""
+    if request.app.state.settings.public_reads:
+        return
+    scheme, _, token = request.headers.get("authorization", "").partition(" ")
+    if scheme.lower() == "bearer" and catalog.lab_for_token(token.strip()) is not None:
+        return
+    raise PageError(
+        401,
+        "Sign-in needed",
+        "Reading this server needs a lab's API token (Authorization: Bearer …); "
+        "the website has no sign-in page yet.",
+    )
 
-    @app.get("/objects/{object_id}", response_class=HTMLResponse, include_in_schema=False)
-    def object_page(object_id: str, request: Request) -> Response:
-        def build() -> Response:
-            seq = catalog.latest_of_object(known_id("object", object_id))
-            record = catalog.get_version_by_seq(seq)
-            return render("model.html", {"m": model_view(record)})
 
-        return guarded(request, build)
+def _guarded(request: Request, catalog: Catalog, build: Callable[[], Response]) -> Response:
+    """build()'s page, or the error page for what it (or the reader check) refused."""
+    try:
+        _check_reader(request, catalog)
+        return build()
+    except PageError as exc:
+        return _error_page(exc.status, exc.title, exc.message)
+    except RequestError as exc:
+        title = {404: "Not found", 401: "Sign-in needed"}.get(exc.status, "Bad request")
+        # The catalog's own words, as the API gives them: they name the id or parameter.
+        return _error_page(exc.status, title, str(exc))
+    except DatabaseError as exc:
+        return _error_page(503, "Database unavailable", str(exc))
 
-    @app.get("/models/{model_id}", response_class=HTMLResponse, include_in_schema=False)
-    def model_page(model_id: str, request: Request) -> Response:
-        def build() -> Response:
-            record = catalog.get_version(known_id("model", model_id))
-            return render("model.html", {"m": model_view(record)})
 
-        return guarded(request, build)
+def _index_page(request: Request, catalog: Catalog) -> Response:
+    """The object list for the request's search and filters: one page of cards."""
+    query = parse_list_query(request.query_params)
+    found = catalog.search(
+        query=query.q,
+        lab=query.lab or None,
+        robot=query.robot or None,
+        scan_kind=query.scan_kind or None,
+        has_experiences=query.has_experiences,
+        since=query.since,
+        limit=query.limit,
+        cursor=query.cursor or None,
+    )
+    next_cursor = found["next_cursor"]
+    context = {
+        "query": query,
+        "stats": catalog.stats(),
+        "items": [card_view(r) for r in found["items"]],
+        "next_url": list_url(**query.params(cursor=next_cursor)) if next_cursor else None,
+        "first_url": list_url(**query.params()) if query.cursor else None,
+    }
+    return _render("index.html", context)
 
-    async def not_found(request: Request, exc: Exception) -> Response:
-        # Browsers asking for a page that does not exist get a page; the API (and any
-        # other status) keeps FastAPI's JSON answer.
-        assert isinstance(exc, StarletteHTTPException)
-        path = request.url.path
-        if exc.status_code == 404 and _wants_html(request) and not path.startswith(API + "/"):
-            return error_page(404, "Not found", f"There is no page at {path[:200]}.")
-        return await http_exception_handler(request, exc)
 
-    app.add_exception_handler(StarletteHTTPException, not_found)
+def _object_page(catalog: Catalog, object_id: str) -> Response:
+    """The page of an object's latest version."""
+    seq = catalog.latest_of_object(known_id("object", object_id))
+    return _render("model.html", {"m": model_view(catalog.get_version_by_seq(seq))})
+
+
+def _model_page(catalog: Catalog, model_id: str) -> Response:
+    """The page of one model version."""
+    record = catalog.get_version(known_id("model", model_id))
+    return _render("model.html", {"m": model_view(record)})
+
+
+@router.get("/", response_class=HTMLResponse)
+def index(request: Request, catalog: CatalogDep) -> Response:
+    """The website's front page: the object list, searched and filtered."""
+    return _guarded(request, catalog, lambda: _index_page(request, catalog))
+
+
+@router.get("/objects/{object_id}", response_class=HTMLResponse)
+def object_page(object_id: str, request: Request, catalog: CatalogDep) -> Response:
+    """An object's page (its latest version's)."""
+    return _guarded(request, catalog, lambda: _object_page(catalog, object_id))
+
+
+@router.get("/models/{model_id}", response_class=HTMLResponse)
+def model_page(model_id: str, request: Request, catalog: CatalogDep) -> Response:
+    """A model version's page."""
+    return _guarded(request, catalog, lambda: _model_page(catalog, model_id))
+
+
+async def not_found(request: Request, exc: Exception) -> Response:
+    """An HTML 404 page for a browser asking for a page that does not exist.
+
+    The API (and any other status) keeps FastAPI's JSON answer. create_app installs this
+    as the app's handler of HTTP exceptions (a router cannot have exception handlers).
+    """
+    assert isinstance(exc, StarletteHTTPException)
+    path = request.url.path
+    if exc.status_code == 404 and _wants_html(request) and not path.startswith(API + "/"):
+        return _error_page(404, "Not found", f"There is no page at {path[:200]}.")
+    return await http_exception_handler(request, exc)
