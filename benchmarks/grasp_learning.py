@@ -58,7 +58,7 @@ def _try(
 ) -> dict[str, Any]:
     """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
     from moc.tasks.grasping import pick_with_model
-    from moc.tasks.pick import put_back
+    from moc.tasks.place import put_back
 
     instance = robot.operator.instance(name)
     result, servo = pick_with_model(robot, robot.operator, model, start, index)

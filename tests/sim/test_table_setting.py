@@ -18,7 +18,7 @@ from moc.jobs.layouts import _Footprint, _separated, random_layout
 from moc.jobs.table_setting import table_setting_job
 from moc.scan.basic import ScanConfig
 from moc.sim.robot import SimRobot
-from moc.tasks.pick import push
+from moc.tasks.place import push
 from moc.tasks.setting_run import setting_order
 from moc.tasks.table_setting import score_object, setting_goal
 from moc.types import Workspace

@@ -26,11 +26,11 @@ from moc.tasks.pick import (
     PickResult,
     axis_grasp,
     locate_and_pick,
-    place,
     servo_view,
     start_gate_m,
     view_change,
 )
+from moc.tasks.place import place
 from moc.tasks.servo import servo_to_object
 
 # A textured 3.1 x 6.1 x 6.5 cm box (proc:box:6). A plain one-colour box is not localized:

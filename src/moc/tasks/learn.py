@@ -20,7 +20,9 @@ from moc.errors import ConfigError
 from moc.learning import Bandit, make_bandit
 from moc.model import GraspAttempt, GraspData, GraspEstimate, ObjectModel
 from moc.robot import Operator, Robot
-from moc.tasks.pick import PickConfig, PickResult, locate_and_pick, put_back
+from moc.tasks.pick import PickConfig, PickResult, locate_and_pick
+from moc.tasks.place import put_back
+from moc.tasks.servo import ServoResult
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -98,6 +100,65 @@ def learn_grasps(
     try, while a picked object is still held (progress, or a benchmark's ground-truth check
     of the self-label).
     """
+    indices = _learn_arms(model, budget, arms, stop_after_failures)
+    proposals = model.grasps.proposals
+    bandit = make_bandit(
+        algorithm, [proposals[i].score for i in indices], prior_strength=1.0, seed=seed
+    )
+    replay(bandit, model, indices)
+    attempts = list(model.grasps.attempts)
+    tried, lifted = _tried_and_lifted(attempts, indices)
+    state: str | None = None
+    robot_t0, human_t0 = robot.clock.now_s, operator.clock.now_s
+    made = successes = lost = 0
+    xy = start_xy_m
+    while made + lost < budget and (arm := bandit.choose()) is not None:
+        if stop_after_failures is not None and tried >= stop_after_failures and not lifted:
+            state = "no_success"
+            break
+        result, servo = locate_and_pick(
+            robot, model, start_xy_m=xy, height_m=height_m,
+            fallback_heights_m=fallback_heights_m, grasp_index=indices[arm], config=config,
+        )  # fmt: skip
+        if on_attempt is not None:
+            on_attempt(made + lost + 1, result)  # before the object is put down or reset
+        xy = _ready_table(robot, operator, model, object_name, result, servo, config) or xy
+        if result.grasp_index is None:
+            # The servo found nothing: no grasp was tried, so the arm learns nothing. It still
+            # spends the budget, so an object that has gone cannot loop forever.
+            lost += 1
+            continue
+        bandit.update(arm, result.success)
+        tried += 1
+        lifted += int(result.success)
+        attempts.append(_attempt_record(indices[arm], result))
+        made += 1
+        successes += int(result.success)
+    if state is None:
+        state = bandit.outcome.state if bandit.outcome.state != "running" else "budget"
+    chosen = _chosen_index(bandit, model, indices)
+    grasps = GraspData(
+        proposals=proposals,
+        attempts=tuple(attempts),
+        estimates=tuple(_estimates(bandit, model, indices, attempts)),
+        chosen_index=chosen,
+    )
+    return LearnResult(
+        model=dataclasses.replace(model, grasps=grasps),
+        attempts=made,
+        successes=successes,
+        not_localized=lost,
+        robot_time_s=robot.clock.now_s - robot_t0,
+        human_time_s=operator.clock.now_s - human_t0,
+        state=state,
+        chosen_index=chosen,
+    )
+
+
+def _learn_arms(
+    model: ObjectModel, budget: int, arms: Sequence[int] | None, stop_after_failures: int | None
+) -> list[int]:
+    """The proposal indices to learn over; ConfigError naming what is out of range."""
     if budget < 0:
         raise ConfigError(f"budget must be >= 0, got {budget}")
     if stop_after_failures is not None and stop_after_failures < 1:
@@ -112,70 +173,23 @@ def learn_grasps(
         raise ConfigError(
             f"arms must be proposal indices in [0, {len(proposals)}), got {list(indices)}"
         )
-    bandit = make_bandit(
-        algorithm, [proposals[i].score for i in indices], prior_strength=1.0, seed=seed
-    )
-    replay(bandit, model, indices)
-    attempts = list(model.grasps.attempts)
-    members = set(indices)
-    tried = sum(a.grasp_index in members for a in attempts)
-    lifted = sum(a.grasp_index in members and a.outcome == "success" for a in attempts)
-    state: str | None = None
-    robot_t0, human_t0 = robot.clock.now_s, operator.clock.now_s
-    made = successes = lost = 0
-    xy = start_xy_m
-    while made + lost < budget and (arm := bandit.choose()) is not None:
-        if stop_after_failures is not None and tried >= stop_after_failures and not lifted:
-            state = "no_success"
-            break
-        result, servo = locate_and_pick(
-            robot,
-            model,
-            start_xy_m=xy,
-            height_m=height_m,
-            fallback_heights_m=fallback_heights_m,
-            grasp_index=indices[arm],
-            config=config,
-        )
-        if on_attempt is not None:
-            on_attempt(made + lost + 1, result)  # before the object is put down or reset
-        if result.success and servo is not None:
-            # Put it down where it was: the table is ready for the next try, no human needed.
-            put_back(robot, result, servo, model, config=config)
-            xy = (
-                float(servo.table_T_object.position_m[0]),
-                float(servo.table_T_object.position_m[1]),
-            )
-        else:
-            robot.open_gripper()
-            operator.reset_object(object_name)
-        if result.grasp_index is None:
-            # The servo found nothing: no grasp was tried, so the arm learns nothing. It still
-            # spends the budget, so an object that has gone cannot loop forever.
-            lost += 1
-            continue
-        bandit.update(arm, result.success)
-        tried += 1
-        lifted += int(result.success)
-        attempts.append(
-            GraspAttempt(
-                grasp_index=indices[arm],
-                outcome="success" if result.success else "failure",
-                robot_time_s=result.robot_time_s,
-                timestamp=datetime.now(UTC),
-                evidence={"outcome": result.outcome.value, **result.evidence},
-            )
-        )
-        made += 1
-        successes += int(result.success)
-    if state is None:
-        state = bandit.outcome.state if bandit.outcome.state != "running" else "budget"
-    accepted = bandit.accepted
+    return indices
+
+
+def _chosen_index(bandit: Bandit, model: ObjectModel, indices: Sequence[int]) -> int | None:
+    """The grasp learning settled on: the bandit's accepted arm, else a grasp accepted
+    earlier on other arms (other fingers), which stays chosen."""
+    if bandit.accepted is not None:
+        return indices[bandit.accepted]
     previous = model.grasps.chosen_index
-    if accepted is not None:
-        chosen: int | None = indices[accepted]
-    else:  # a grasp accepted earlier on other arms (other fingers) stays chosen
-        chosen = previous if previous is not None and previous not in members else None
+    return previous if previous is not None and previous not in set(indices) else None
+
+
+def _estimates(
+    bandit: Bandit, model: ObjectModel, indices: Sequence[int], attempts: Sequence[GraspAttempt]
+) -> list[GraspEstimate]:
+    """Each tried grasp's counts and mean: the bandit's posterior for its arms, the earlier
+    estimate (or the counts' Laplace mean) for grasps of other arms."""
     arm_of = {index: arm for arm, index in enumerate(indices)}
     earlier = {e.grasp_index: e for e in model.grasps.estimates}
     estimates = []
@@ -195,19 +209,43 @@ def learn_grasps(
                 mean=mean,
             )
         )
-    grasps = GraspData(
-        proposals=proposals,
-        attempts=tuple(attempts),
-        estimates=tuple(estimates),
-        chosen_index=chosen,
+    return estimates
+
+
+def _ready_table(
+    robot: Robot,
+    operator: Operator,
+    model: ObjectModel,
+    object_name: str,
+    result: PickResult,
+    servo: ServoResult | None,
+    config: PickConfig | None,
+) -> tuple[float, float] | None:
+    """Make the table ready for the next try: a held object is put down where it was (no
+    human needed; where it is now is returned), anything else is reset by the operator."""
+    if result.success and servo is not None:
+        put_back(robot, result, servo, model, config=config)
+        position = servo.table_T_object.position_m
+        return float(position[0]), float(position[1])
+    robot.open_gripper()
+    operator.reset_object(object_name)
+    return None
+
+
+def _attempt_record(grasp_index: int, result: PickResult) -> GraspAttempt:
+    """The experience a try leaves in the model: the grasp, success or failure, evidence."""
+    return GraspAttempt(
+        grasp_index=grasp_index,
+        outcome="success" if result.success else "failure",
+        robot_time_s=result.robot_time_s,
+        timestamp=datetime.now(UTC),
+        evidence={"outcome": result.outcome.value, **result.evidence},
     )
-    return LearnResult(
-        model=dataclasses.replace(model, grasps=grasps),
-        attempts=made,
-        successes=successes,
-        not_localized=lost,
-        robot_time_s=robot.clock.now_s - robot_t0,
-        human_time_s=operator.clock.now_s - human_t0,
-        state=state,
-        chosen_index=chosen,
-    )
+
+
+def _tried_and_lifted(attempts: Sequence[GraspAttempt], indices: Sequence[int]) -> tuple[int, int]:
+    """How many earlier attempts used these arms, and how many of those lifted the object."""
+    members = set(indices)
+    tried = sum(a.grasp_index in members for a in attempts)
+    lifted = sum(a.grasp_index in members and a.outcome == "success" for a in attempts)
+    return tried, lifted

@@ -193,26 +193,143 @@ def servo_to_object(
     at all, a second look puts the camera itself over start_xy_m (see _first_fix). A first
     fix farther than max_start_offset_m from start_xy_m (where the object was detected) is
     not believed: it is a false match elsewhere, and following it would fly the hand away.
-    Raises LocalizationError if the object is not seen (or only that far away) and
-    UnreachableError if a view cannot be reached. With a symmetric template the yaw is modulo its symmetry (ServoResult).
+    LocalizationError if the object is not seen (or only that far away), UnreachableError if
+    a view cannot be reached. With a symmetric template the yaw is modulo its symmetry.
     """
-    if max_iterations < 1:
-        raise ConfigError(f"max_iterations must be >= 1, got {max_iterations}")
-    if tolerance_m <= 0 or tolerance_rad <= 0:
-        raise ConfigError("tolerance_m and tolerance_rad must be > 0")
-    if max_start_offset_m <= 0:
-        raise ConfigError(f"max_start_offset_m must be > 0, got {max_start_offset_m}")
+    _check_servo(max_iterations, tolerance_m, tolerance_rad, max_start_offset_m)
     loc = localizer or Localizer()
     index = loc.choose_template(templates, height_m)
     template = templates[index]
     camera_z_m = table_z_m + template.height_m
     start_time_s = robot.clock.now_s
     chosen = [template]
-    # The robot's nominal camera mount is a first guess only: the real offset is read off
-    # the first image and the height corrected if needed.
+    image, hand, hand_T_camera = _first_view(robot, start_xy_m, yaw_rad, camera_z_m)
+    residuals_m: list[float] = []
+    residuals_rad: list[float] = []
+    estimates: list[Pose] = []  # the object's pose after each view; the last is the answer
+    gain = _scan_gain(templates, index)  # until the camera has moved (then: secant)
+    previous: tuple[FloatArray, FloatArray] | None = None  # the last view's centre, offset
+    converged, iterations = False, 0
+    # The first view may see a tall object far off-centre, in strong perspective: accept a
+    # weaker match there as a coarse fix; every later (centred) view must pass the full
+    # threshold, so a wrong first fix still ends in LocalizationError, not a bad pose.
+    reg, image = _first_fix(
+        robot, loc, chosen, image, hand_T_camera=hand_T_camera,
+        start_xy_m=start_xy_m, camera_z_m=camera_z_m, table_z_m=table_z_m,
+        min_score=first_min_score, max_start_offset_m=max_start_offset_m,
+    )  # fmt: skip
+    hand = robot.hand_pose()
+    for iterations in range(1, max_iterations + 1):
+        if iterations > 1:
+            reg = loc.locate(image, chosen, table_z_m=table_z_m)
+        step = _step(reg, image, table_z_m, gain, previous)
+        gain, new_xy, new_theta = step.gain, step.xy_m, step.theta_rad
+        step_m, step_rad = step.step_m, step.step_rad
+        residuals_m.append(step_m)
+        residuals_rad.append(step_rad)
+        estimates.append(planar_pose(float(new_xy[0]), float(new_xy[1]), table_z_m, new_theta))
+        previous = (step.centre, step.offset)
+        if step_m <= tolerance_m and step_rad <= tolerance_rad:
+            converged = True
+            break
+        if iterations == max_iterations:
+            break
+        image, hand = _look_from(robot, hand_T_camera, new_xy, camera_z_m, new_theta)
+    assert estimates
+    return ServoResult(
+        table_T_object=estimates[-1],
+        registration=reg,
+        iterations=iterations,
+        converged=converged,
+        residuals_m=tuple(residuals_m),
+        residuals_rad=tuple(residuals_rad),
+        estimates=tuple(estimates),
+        robot_time_s=robot.clock.now_s - start_time_s,
+        table_T_hand=hand,
+        symmetry_order=template.rotational_symmetry,
+    )
 
-    # First view: the hand over the start point, at the height that puts the camera at the
-    # template's height (the camera's offset is not known yet; a crane pose keeps it level).
+
+@dataclass(frozen=True, kw_only=True)
+class _Step:
+    """What one view says: where its optical axis meets the table (centre) and the object's
+    offset from there, the gain, the new estimate and the size of the correction."""
+
+    centre: FloatArray
+    offset: FloatArray
+    gain: float
+    xy_m: FloatArray
+    theta_rad: float
+    step_m: float
+    step_rad: float
+
+
+def _step(
+    reg: Registration,
+    image: Image,
+    table_z_m: float,
+    gain: float,
+    previous: tuple[FloatArray, FloatArray] | None,
+) -> _Step:
+    """The estimate from one view's registration (the gain re-measured against the previous
+    view's centre and offset, when there was one)."""
+    intr = image.intrinsics
+    centre = pixel_ray_table(image.table_T_camera, intr, intr.cx_px, intr.cy_px, table_z_m)[:2]
+    offset = np.array([reg.x_m, reg.y_m]) - centre
+    if previous is not None:
+        gain = _secant_gain(gain, centre - previous[0], previous[1] - offset)
+    # Continuous symmetry: no yaw to servo to, so the camera keeps its own.
+    theta = reg.theta_rad if reg.theta_rad is not None else reg.camera_yaw_rad
+    # The correction relative to where the camera looks now (after the first iteration that
+    # is the previous estimate): the position step and the template's image rotation.
+    return _Step(
+        centre=centre,
+        offset=offset,
+        gain=gain,
+        xy_m=centre + offset / gain,
+        theta_rad=theta,
+        step_m=float(np.linalg.norm(offset / gain)),
+        step_rad=abs(reg.rotation_rad),
+    )
+
+
+def _look_from(
+    robot: Robot, hand_T_camera: Pose, xy_m: FloatArray, camera_z_m: float, yaw_rad: float
+) -> tuple[Image, Pose]:
+    """Fly the camera over xy_m at camera_z_m with its x axis at yaw_rad; image and hand."""
+    robot.move_hand(
+        hand_pose_for_camera(
+            hand_T_camera,
+            x_m=float(xy_m[0]),
+            y_m=float(xy_m[1]),
+            camera_z_m=camera_z_m,
+            camera_x_yaw_rad=yaw_rad,
+        )
+    )
+    return robot.camera(), robot.hand_pose()
+
+
+def _check_servo(
+    max_iterations: int, tolerance_m: float, tolerance_rad: float, max_start_offset_m: float
+) -> None:
+    """ConfigError naming the first of servo_to_object's settings out of range."""
+    if max_iterations < 1:
+        raise ConfigError(f"max_iterations must be >= 1, got {max_iterations}")
+    if tolerance_m <= 0 or tolerance_rad <= 0:
+        raise ConfigError("tolerance_m and tolerance_rad must be > 0")
+    if max_start_offset_m <= 0:
+        raise ConfigError(f"max_start_offset_m must be > 0, got {max_start_offset_m}")
+
+
+def _first_view(
+    robot: Robot, start_xy_m: tuple[float, float], yaw_rad: float, camera_z_m: float
+) -> tuple[Image, Pose, Pose]:
+    """The first view over start_xy_m: its image, the hand pose, and hand_T_camera read off it.
+
+    The hand goes over the start point at the height that puts the camera at camera_z_m by
+    the robot's nominal camera mount (a first guess only; a crane pose keeps the camera
+    level); the real offset is read off the image and the height corrected if needed.
+    """
     hand_z_m = camera_z_m - camera_above_hand_m(robot)
     robot.move_hand(crane_pose(start_xy_m[0], start_xy_m[1], hand_z_m, yaw_rad))
     image = robot.camera()
@@ -224,94 +341,27 @@ def servo_to_object(
         robot.move_hand(crane_pose(start_xy_m[0], start_xy_m[1], hand_z_m + dz, yaw_rad))
         image = robot.camera()
         hand = robot.hand_pose()
+    return image, hand, hand_T_camera
 
-    residuals_m: list[float] = []
-    residuals_rad: list[float] = []
-    estimates: list[Pose] = []
-    # First guess of the gain from the scan itself (the texture's height from two templates);
-    # the secant estimate below replaces it once the camera has moved.
-    gain = 1.0
+
+def _scan_gain(templates: Sequence[RegistrationCrop], index: int) -> float:
+    """The first guess of the gain, from the scan itself (the texture's height from two
+    templates): 1 for texture on the table."""
+    template = templates[index]
     z_texture_m = texture_height_m(templates, index)
-    if z_texture_m is not None and z_texture_m < template.height_m:
-        gain = float(np.clip(template.height_m / (template.height_m - z_texture_m), 1.0, _GAIN_MAX))
-    prev_centre: FloatArray | None = None
-    prev_offset: FloatArray | None = None
-    estimate_xy: FloatArray | None = None
-    estimate_theta = 0.0
-    reg: Registration | None = None
-    converged = False
-    iterations = 0
-    for iterations in range(1, max_iterations + 1):
-        # The first view may see a tall object far off-centre, in strong perspective: accept a
-        # weaker match there as a coarse fix; every later (centred) view must pass the full
-        # threshold, so a wrong first fix still ends in LocalizationError, not a bad pose.
-        if iterations == 1:
-            reg, image = _first_fix(
-                robot,
-                loc,
-                chosen,
-                image,
-                hand_T_camera=hand_T_camera,
-                start_xy_m=start_xy_m,
-                camera_z_m=camera_z_m,
-                table_z_m=table_z_m,
-                min_score=first_min_score,
-                max_start_offset_m=max_start_offset_m,
-            )
-            hand = robot.hand_pose()
-        else:
-            reg = loc.locate(image, chosen, table_z_m=table_z_m)
-        intr = image.intrinsics
-        centre = pixel_ray_table(image.table_T_camera, intr, intr.cx_px, intr.cy_px, table_z_m)[:2]
-        offset = np.array([reg.x_m, reg.y_m]) - centre
-        if prev_centre is not None and prev_offset is not None:
-            moved = centre - prev_centre
-            dist2 = float(moved @ moved)
-            if dist2 > _GAIN_MIN_MOVE_M**2:
-                measured = float((prev_offset - offset) @ moved) / dist2
-                if _GAIN_MIN <= measured <= _GAIN_MAX:
-                    gain = measured
-        new_xy = centre + offset / gain
-        # Continuous symmetry: no yaw to servo to, so the camera keeps its own.
-        new_theta = reg.theta_rad if reg.theta_rad is not None else reg.camera_yaw_rad
-        # The correction relative to where the camera looks now (after the first iteration
-        # that is the previous estimate): the position step and the template's image rotation.
-        step_m = float(np.linalg.norm(offset / gain))
-        step_rad = abs(reg.rotation_rad)
-        residuals_m.append(step_m)
-        residuals_rad.append(step_rad)
-        estimate_xy, estimate_theta = new_xy, new_theta
-        estimates.append(planar_pose(float(new_xy[0]), float(new_xy[1]), table_z_m, new_theta))
-        prev_centre, prev_offset = centre, offset
-        if step_m <= tolerance_m and step_rad <= tolerance_rad:
-            converged = True
-            break
-        if iterations == max_iterations:
-            break
-        target = hand_pose_for_camera(
-            hand_T_camera,
-            x_m=float(new_xy[0]),
-            y_m=float(new_xy[1]),
-            camera_z_m=camera_z_m,
-            camera_x_yaw_rad=new_theta,
-        )
-        robot.move_hand(target)
-        image = robot.camera()
-        hand = robot.hand_pose()
-    assert reg is not None and estimate_xy is not None
-    final = planar_pose(float(estimate_xy[0]), float(estimate_xy[1]), table_z_m, estimate_theta)
-    return ServoResult(
-        table_T_object=final,
-        registration=reg,
-        iterations=iterations,
-        converged=converged,
-        residuals_m=tuple(residuals_m),
-        residuals_rad=tuple(residuals_rad),
-        estimates=tuple(estimates),
-        robot_time_s=robot.clock.now_s - start_time_s,
-        table_T_hand=hand,
-        symmetry_order=template.rotational_symmetry,
-    )
+    if z_texture_m is None or z_texture_m >= template.height_m:
+        return 1.0
+    return float(np.clip(template.height_m / (template.height_m - z_texture_m), 1.0, _GAIN_MAX))
+
+
+def _secant_gain(gain: float, moved: FloatArray, offset_change: FloatArray) -> float:
+    """The gain measured from how the offset changed as the camera moved (a secant), when
+    the camera moved far enough and the measurement is plausible; else gain as it was."""
+    dist2 = float(moved @ moved)
+    if dist2 <= _GAIN_MIN_MOVE_M**2:
+        return gain
+    measured = float(offset_change @ moved) / dist2
+    return measured if _GAIN_MIN <= measured <= _GAIN_MAX else gain
 
 
 def _first_fix(

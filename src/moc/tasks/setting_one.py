@@ -26,11 +26,10 @@ from moc.tasks.heights import servo_heights_m
 from moc.tasks.pick import (
     PickOutcome,
     PickResult,
-    place,
-    push,
     servo_at_heights,
     table_T_model_from_servo,
 )
+from moc.tasks.place import place, push
 from moc.tasks.servo import ServoResult
 from moc.tasks.table_setting import (
     SCAN_YAW_RAD,
