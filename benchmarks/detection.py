@@ -35,7 +35,6 @@ import math
 import multiprocessing as mp
 import os
 import platform
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -44,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from moc.errors import ProposalError
+from moc.progress import TerminalProgress
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detection.json"
 UTENSILS_YCB = ("ycb:030_fork", "ycb:031_spoon", "ycb:032_knife")
@@ -516,19 +516,12 @@ def main(argv: list[str] | None = None) -> int:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     ctx = mp.get_context("spawn")
+    progress = TerminalProgress()  # objects rendered, and how fast
     with ctx.Pool(args.workers, initializer=_worker_init, initargs=(args.crop,)) as pool:
         for item in pool.imap(render_object, tasks, chunksize=1):
             data.append(item)
-            done = len(data)
-            if done % 10 == 0 or done == len(tasks):
-                rate = done / (time.perf_counter() - wall0)
-                print(
-                    f"\r  rendered {done}/{len(tasks)} objects ({rate:.2f}/s)",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
-    print(file=sys.stderr)
+            progress("rendered", len(data), len(tasks))
+    progress.close()
     render_s = time.perf_counter() - wall0
     data.sort(key=lambda d: d["index"])
     sources = sorted(set().union(*(d["sources"] for d in data)))

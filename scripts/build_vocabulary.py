@@ -23,6 +23,7 @@ from sklearn.cluster import MiniBatchKMeans
 
 from moc.perception.features import dense_sift
 from moc.perception.vocabulary import DEFAULT_VOCABULARY_PATH, Vocabulary
+from moc.progress import TerminalProgress
 from moc.sim.procedural import TEXTURE_STYLES, make_texture
 from moc.sim.views import random_lighting, render_view, scan_camera_poses
 from moc.sim.workcell import SimConfig, Workcell
@@ -45,6 +46,7 @@ def corpus_descriptors(
         kept.append(desc[take])
 
     per_table = math.ceil(objects / tables)
+    progress = TerminalProgress()
     for t in range(tables):
         cell = Workcell(SimConfig(table_texture_seed=TABLE_SEED_BASE + t))
         try:
@@ -59,10 +61,10 @@ def corpus_descriptors(
                     keep(dense_sift(view.crop))
                     counts["crops"] += 1
                 cell.remove_object(inst)
-                print(f"\r  objects {i + 1}/{objects}", end="", file=sys.stderr, flush=True)
+                progress("objects", i + 1, objects)
         finally:
             cell.close()
-    print(file=sys.stderr)
+    progress.close()
     for j in range(textures):
         style = TEXTURE_STYLES[j % len(TEXTURE_STYLES)]
         bgr = make_texture(CORPUS_SEED_BASE + j, style)

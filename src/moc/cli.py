@@ -153,26 +153,10 @@ def _demo_run(args: argparse.Namespace) -> int:
 
 
 def _progress_printer(enabled: bool) -> Callable[[str, int, int], None] | None:
-    """A progress callback drawing one updating line per phase on stderr."""
-    if not enabled:
-        return None
-    last: dict[str, int] = {}
+    """A progress callback drawing one bar per phase on stderr (moc.progress)."""
+    from moc.progress import terminal_progress
 
-    def report(phase: str, done: int, total: int) -> None:
-        if last.get(phase) == done:
-            return
-        last[phase] = done
-        width = 30
-        filled = width if total <= 0 else int(width * done / total)
-        end = "\n" if done >= total else ""
-        print(
-            f"\r  {phase:<13}[{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
-            end=end,
-            file=sys.stderr,
-            flush=True,
-        )
-
-    return report
+    return terminal_progress(enabled)
 
 
 def _scan_args(parser: argparse.ArgumentParser) -> None:
@@ -519,16 +503,10 @@ def _client(args: argparse.Namespace, *, need_token: bool) -> Client:
 
 
 def _byte_progress(enabled: bool) -> Callable[[str, int, int], None] | None:
-    """A progress callback for transfers (bytes shown in MiB)."""
-    bar = _progress_printer(enabled)
-    if bar is None:
-        return None
+    """A progress callback for transfers (bytes shown in KiB, MiB, ... with a rate)."""
+    from moc.progress import terminal_progress
 
-    def report(phase: str, done: int, total: int) -> None:
-        scale = 1 << 20
-        bar(f"{phase} MiB", -(-done // scale), -(-total // scale))
-
-    return report
+    return terminal_progress(enabled, byte_units=True)
 
 
 def _push_args(parser: argparse.ArgumentParser) -> None:

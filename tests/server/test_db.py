@@ -1,81 +1,12 @@
-"""Schema migrations and the search planner, on SQLite and PostgreSQL (backend_url)."""
+"""The search planner, on SQLite and PostgreSQL (backend_url)."""
 
 from __future__ import annotations
 
-import threading
-from datetime import UTC, datetime
-
-import pytest
-from sqlalchemy import inspect, text
-
-from moc.server import db
 from moc.server.catalog import Catalog
-from moc.server.db import MIGRATIONS, SCHEMA_VERSION, DatabaseError, make_engine, migrate
+from moc.server.db import make_engine
 from moc.server.examples import example_model, model_files
 from moc.server.ingest import UploadLimits, check_manifest, describe_model
 from tests.server.conftest import manifest_of
-
-
-def _indexes(engine: object) -> set[str]:
-    return {i["name"] for i in inspect(engine).get_indexes("versions")}  # type: ignore[arg-type]
-
-
-def test_a_schema_1_database_is_migrated_and_a_newer_one_refused(backend_url: str) -> None:
-    engine = make_engine(backend_url)
-    with db.write_transaction(engine) as conn:  # a database as schema 1 left it
-        db.schema_migrations.create(conn)
-        MIGRATIONS[0].upgrade(conn)
-        conn.execute(
-            db.schema_migrations.insert().values(
-                version=1, description="v1", applied_at=datetime.now(UTC)
-            )
-        )
-    assert "ix_versions_lab_uploaded" in _indexes(engine)
-    assert migrate(engine) == 1
-    found = _indexes(engine)
-    assert {"ix_versions_lab_latest", "ix_versions_robot_latest"} <= found
-    assert "ix_versions_lab_uploaded" not in found
-    assert migrate(engine) == SCHEMA_VERSION  # idempotent
-    with engine.begin() as conn:
-        conn.execute(
-            db.schema_migrations.insert().values(
-                version=SCHEMA_VERSION + 1, description="future", applied_at=datetime.now(UTC)
-            )
-        )
-    with pytest.raises(DatabaseError, match=f"schema version {SCHEMA_VERSION + 1}, this moc"):
-        migrate(engine)
-    engine.dispose()
-
-
-def test_servers_starting_together_migrate_once(backend_url: str) -> None:
-    errors: list[BaseException] = []
-
-    def start() -> None:
-        engine = make_engine(backend_url)
-        try:
-            migrate(engine)
-        except BaseException as exc:  # collected: the assertion below names it
-            errors.append(exc)
-        finally:
-            engine.dispose()
-
-    threads = [threading.Thread(target=start) for _ in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert errors == []
-    engine = make_engine(backend_url)
-    with engine.connect() as conn:
-        applied = conn.execute(text("SELECT version FROM schema_migrations")).scalars().all()
-    assert sorted(applied) == [m.version for m in MIGRATIONS]
-    engine.dispose()
-
-
-def test_unreachable_postgresql_is_a_clear_error() -> None:
-    engine = make_engine("postgresql://nobody@127.0.0.1:1/none")
-    with pytest.raises(DatabaseError, match="cannot reach the metadata database"):
-        migrate(engine)
 
 
 def test_the_planner_gives_the_same_answers_whichever_index_drives(backend_url: str) -> None:

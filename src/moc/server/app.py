@@ -89,6 +89,9 @@ def create_app(settings: ServerSettings) -> FastAPI:
             yield
         finally:
             services.collector.stop()
+            # Close the pooled connections now, not whenever the app's cycles are collected
+            # (PostgreSQL counts them against max_connections until then).
+            services.catalog.engine.dispose()
 
     app = FastAPI(
         title="moc object database",

@@ -17,7 +17,7 @@ from sqlalchemy import Engine, case, delete, func, select, update
 from sqlalchemy.engine import Connection
 from sqlalchemy.exc import IntegrityError
 
-from moc.server import db
+from moc.server import db, migrations
 from moc.server.db import files, labs, objects, terms, uploads, versions
 from moc.server.ingest import MAX_TERMS, FileEntry, RequestError, VersionInfo, terms_of
 from moc.server.labs import Lab, Tokens, check_lab_name
@@ -54,9 +54,9 @@ class Catalog:
         self.stats_cache_s = 10.0
         self._stats: tuple[dict[str, Any], float] | None = None
 
-    def migrate(self) -> int:
-        """Create or upgrade the schema; the version found before."""
-        return db.migrate(self.engine)
+    def migrate(self) -> str | None:
+        """Create or upgrade the schema; the revision found before (None: a new database)."""
+        return migrations.migrate(self.engine)
 
     @property
     def backend(self) -> str:

@@ -1,9 +1,7 @@
-"""The metadata database: tables, engines for SQLite and PostgreSQL, and schema migrations.
+"""The metadata database: tables, and engines for SQLite and PostgreSQL.
 
-One schema serves both back ends (SQLAlchemy Core, portable types). Migrations are an
-ordered tuple of functions; `migrate` applies the missing ones, each in its own
-transaction, under a lock (PostgreSQL advisory lock, SQLite's write lock) so servers that
-start together do not race, and refuses a database written by a newer moc.
+One schema serves both back ends (SQLAlchemy Core, portable types). The tables here are
+what the code reads and writes; moc.server.migrations (Alembic) brings a database to them.
 """
 
 from __future__ import annotations
@@ -12,9 +10,8 @@ import fcntl
 import json
 import threading
 import weakref
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
@@ -35,12 +32,8 @@ from sqlalchemy import (
     UniqueConstraint,
     create_engine,
     event,
-    inspect,
-    select,
-    text,
 )
 from sqlalchemy.engine import Connection
-from sqlalchemy.exc import OperationalError
 from sqlalchemy.pool import QueuePool
 from sqlalchemy.types import TypeDecorator
 
@@ -84,6 +77,8 @@ class JsonText(TypeDecorator[Any]):
         return None if value is None else json.loads(value)
 
 
+# A change to these tables needs a revision in moc/server/migrations/versions: the tests
+# compare the schema the revisions build with these tables.
 metadata = MetaData()
 
 labs = Table(
@@ -150,7 +145,7 @@ versions = Table(
     UniqueConstraint("object_id", "version", name="uq_versions_object_version"),
 )
 Index("ix_versions_latest_uploaded", versions.c.is_latest, versions.c.uploaded_at, versions.c.seq)
-# Schema 2: a lab's (or robot's) latest versions, newest first, as one index range.
+# Revision 0002: a lab's (or robot's) latest versions, newest first, as one index range.
 Index(
     "ix_versions_lab_latest",
     versions.c.lab_id,
@@ -175,7 +170,7 @@ files = Table(
     Column("sha256", String(64), nullable=False),
     Column("size_bytes", BigInteger, nullable=False),
 )
-# Schema 3: which versions name a blob (the collector keeps every blob a live version names).
+# Revision 0003: which versions name a blob (the collector keeps every blob a live version names).
 Index("ix_files_sha256", files.c.sha256)
 
 # Words of the latest versions' names and tags; (term, uploaded_at) walks one word's
@@ -198,88 +193,10 @@ uploads = Table(
     Column("manifest", JsonText, nullable=False),  # [{path, sha256, size_bytes}]
     Column("created_at", UtcDateTime, nullable=False),
     Column("committed_seq", Integer, nullable=True),
-    # Schema 3: when the upload was last opened (the collector drops stale uploads).
+    # Revision 0003: when the upload was last opened (the collector drops stale uploads).
     Column("touched_at", UtcDateTime, nullable=True),
     UniqueConstraint("lab_id", "model_id", name="uq_uploads_lab_model"),
 )
-
-schema_migrations = Table(
-    "schema_migrations",
-    metadata,
-    Column("version", Integer, primary_key=True),
-    Column("description", String(200), nullable=False),
-    Column("applied_at", UtcDateTime, nullable=False),
-)
-
-
-@dataclass(frozen=True, kw_only=True)
-class Migration:
-    """One schema step: its number, what it does and the function that does it."""
-
-    version: int
-    description: str
-    upgrade: Callable[[Connection], None]
-
-
-def _create_v1(conn: Connection) -> None:
-    # The tables as of schema 1; a later change to a table gets its own migration. New
-    # indexes live on the tables (so a fresh database gets them here already, and their
-    # migration creates them only if missing); the indexes they replaced are written out
-    # here as schema 1 had them, for the later migration to drop.
-    metadata.create_all(
-        conn, tables=[labs, tokens, objects, versions, files, terms, uploads], checkfirst=True
-    )
-    conn.exec_driver_sql(
-        "CREATE INDEX ix_versions_lab_uploaded ON versions (lab_id, uploaded_at, seq)"
-    )
-    conn.exec_driver_sql(
-        "CREATE INDEX ix_versions_robot_uploaded ON versions (robot, uploaded_at, seq)"
-    )
-
-
-def _lab_and_robot_latest_v2(conn: Connection) -> None:
-    # A lab's (or robot's) latest versions, newest first, as one index range: the search
-    # planner drives a filtered search from it (schema 1 had to skip older versions).
-    for column in ("lab", "robot"):
-        key = "lab_id" if column == "lab" else "robot"
-        conn.exec_driver_sql(f"DROP INDEX IF EXISTS ix_versions_{column}_uploaded")
-        conn.exec_driver_sql(
-            f"CREATE INDEX IF NOT EXISTS ix_versions_{column}_latest ON versions "
-            f"({key}, is_latest, uploaded_at, seq)"
-        )
-
-
-def _collector_v3(conn: Connection) -> None:
-    # The garbage collector asks which blobs live versions name, and which uploads are stale.
-    columns = {c["name"] for c in inspect(conn).get_columns("uploads")}
-    if "touched_at" not in columns:
-        conn.exec_driver_sql(
-            "ALTER TABLE uploads ADD COLUMN touched_at TIMESTAMP WITH TIME ZONE"
-            if conn.dialect.name == "postgresql"
-            else "ALTER TABLE uploads ADD COLUMN touched_at DATETIME"
-        )
-    conn.exec_driver_sql("CREATE INDEX IF NOT EXISTS ix_files_sha256 ON files (sha256)")
-
-
-MIGRATIONS: tuple[Migration, ...] = (
-    Migration(
-        version=1,
-        description="labs, tokens, objects, versions, files, terms, uploads",
-        upgrade=_create_v1,
-    ),
-    Migration(
-        version=2,
-        description="lab and robot indexes over latest versions",
-        upgrade=_lab_and_robot_latest_v2,
-    ),
-    Migration(
-        version=3,
-        description="uploads.touched_at and a files index by sha256, for the garbage collector",
-        upgrade=_collector_v3,
-    ),
-)
-SCHEMA_VERSION = MIGRATIONS[-1].version
-_PG_LOCK_KEY = 0x6D6F63  # "moc": the advisory lock serialising migrations
 
 
 def normalise_url(url: str) -> str:
@@ -380,43 +297,3 @@ def write_transaction(engine: Engine) -> Iterator[Connection]:
             lock = _WRITE_LOCKS[engine] = _WriterLock(None if in_memory else database)
     with lock.held(), engine.execution_options(sqlite_immediate=True).begin() as conn:
         yield conn
-
-
-def current_version(conn: Connection) -> int:
-    """The schema version of the database conn is on (0 when moc never touched it)."""
-    if not conn.dialect.has_table(conn, "schema_migrations"):
-        return 0
-    found = conn.execute(select(schema_migrations.c.version)).scalars().all()
-    return max(found, default=0)
-
-
-def migrate(engine: Engine) -> int:
-    """Bring the database to SCHEMA_VERSION; the version it had before."""
-    try:
-        with write_transaction(engine) as conn:
-            if conn.dialect.name == "postgresql":
-                conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _PG_LOCK_KEY})
-            schema_migrations.create(conn, checkfirst=True)
-            before = current_version(conn)
-            if before > SCHEMA_VERSION:
-                raise DatabaseError(
-                    f"the database has schema version {before}, this moc knows up to "
-                    f"{SCHEMA_VERSION}: upgrade moc before serving this database"
-                )
-            for step in MIGRATIONS:
-                if step.version <= before:
-                    continue
-                step.upgrade(conn)
-                conn.execute(
-                    schema_migrations.insert().values(
-                        version=step.version,
-                        description=step.description,
-                        applied_at=datetime.now(UTC),
-                    )
-                )
-            return before
-    except OperationalError as exc:
-        raise DatabaseError(
-            f"cannot reach the metadata database {engine.url.render_as_string(hide_password=True)}: "
-            f"{str(exc.orig).strip().splitlines()[0] if exc.orig else exc}"
-        ) from exc

@@ -1,0 +1,1 @@
+"""moc's schema revisions, oldest first (Alembic loads them by file; none is imported)."""
