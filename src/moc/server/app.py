@@ -100,6 +100,9 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         yield
     finally:
         services.collector.stop()
+        # Close the pooled connections now, not whenever the app's cycles are collected
+        # (PostgreSQL counts them against max_connections until then).
+        services.catalog.engine.dispose()
 
 
 _health = APIRouter()
