@@ -1,5 +1,5 @@
-"""The layer contract (pyproject's [tool.importlinter], run by `make lint`) holds, can fail,
-and holds at run time too: importing every module below the jobs loads no simulator,
+"""The layer contract (pyproject's [tool.importlinter], run by `make lint`) can fail, and
+holds at run time too: importing every module below the jobs loads no simulator,
 server or framework (lazy imports included, which a static check cannot see)."""
 
 from __future__ import annotations
@@ -66,12 +66,10 @@ def test_below_the_jobs_nothing_loads_a_simulator_or_server_at_run_time() -> Non
     assert result.stdout.strip() == "", f"below the jobs, loaded {result.stdout.strip()}"
 
 
-def test_the_contract_holds_and_a_wrong_import_breaks_it(tmp_path: Path) -> None:
+def test_a_wrong_import_breaks_the_contract(tmp_path: Path) -> None:
+    # That the contract holds is `make lint`'s lint-imports; here a copy of the package with
+    # a task that reaches for the simulator must break it, naming the import.
     assert LINT_IMPORTS.is_file(), "import-linter is part of the dev extra"
-    kept = _lint(ROOT)
-    assert kept.returncode == 0, kept.stdout[-2000:]
-    assert f"{len(CONTRACTS)} kept, 0 broken" in kept.stdout
-    # A task that reaches for the simulator: the copy's contract must break, naming the line.
     copy = tmp_path / "checkout"
     shutil.copytree(Path(moc.__file__).parent, copy / "src" / "moc")
     shutil.copy(ROOT / "pyproject.toml", copy / "pyproject.toml")
@@ -79,5 +77,6 @@ def test_the_contract_holds_and_a_wrong_import_breaks_it(tmp_path: Path) -> None
     servo.write_text(servo.read_text() + "\nfrom moc.sim.workcell import Workcell  # noqa\n")
     broken = _lint(copy)
     assert broken.returncode != 0
+    assert f"{len(CONTRACTS) - 1} kept, 1 broken" in broken.stdout
     assert "moc.tasks is not allowed to import moc.sim" in broken.stdout
     assert "moc.tasks.servo -> moc.sim.workcell" in broken.stdout

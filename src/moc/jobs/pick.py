@@ -22,7 +22,7 @@ from moc.model import read_model, write_model
 from moc.robot import DEFAULT_BACKEND, open_station
 from moc.tasks.fingers import fit_grasps
 from moc.tasks.grasping import learn_with_model, pick_with_model
-from moc.tasks.learn import best_grasp_index
+from moc.tasks.learn import LearnState, best_grasp_index
 from moc.tasks.pick import PickOutcome, PickResult
 
 
@@ -51,7 +51,7 @@ class LearnReport(Report):
     model_id: str
     algorithm: str
     success: bool
-    state: str
+    state: LearnState
     attempts: int
     successes: int
     not_localized: int

@@ -10,7 +10,7 @@ from moc.model import ObjectModel
 from moc.robot import Operator, Robot
 from moc.tasks.fingers import finger_groups, mount_fingers, pick_config
 from moc.tasks.heights import servo_fallback_heights_m, servo_height_m
-from moc.tasks.learn import LearnResult, learn_grasps
+from moc.tasks.learn import LearnResult, LearnState, learn_grasps
 from moc.tasks.pick import PickResult, locate_and_pick
 from moc.tasks.servo import ServoResult
 
@@ -65,7 +65,7 @@ def learn_with_model(
     robot_t0, human_t0 = robot.clock.now_s, operator.clock.now_s
     current = model
     made = successes = lost = 0
-    state = "budget"
+    state = LearnState.BUDGET
     for number, (gap, indices) in enumerate(groups):
         if made + lost >= budget:
             break
@@ -98,7 +98,7 @@ def learn_with_model(
         successes += learned.successes
         lost += learned.not_localized
         state = learned.state
-        if state not in ("no_success", "gave_up", "exhausted"):
+        if not state.moves_on:
             break  # accepted, or the budget ran out
     return LearnResult(
         model=current,

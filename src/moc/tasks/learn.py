@@ -15,6 +15,7 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from enum import StrEnum
 
 from moc.errors import ConfigError
 from moc.learning import Bandit, make_bandit
@@ -23,6 +24,21 @@ from moc.robot import Operator, Robot
 from moc.tasks.pick import PickConfig, PickResult, locate_and_pick
 from moc.tasks.place import put_back
 from moc.tasks.servo import ServoResult
+
+
+class LearnState(StrEnum):
+    """How a learning run ended (a str, so reports carry the plain word)."""
+
+    ACCEPTED = "accepted"  # the bandit accepted a grasp
+    GAVE_UP = "gave_up"  # the bandit judged no grasp good enough
+    EXHAUSTED = "exhausted"  # every grasp was rejected
+    BUDGET = "budget"  # the attempts ran out first
+    NO_SUCCESS = "no_success"  # stop_after_failures attempts on these arms all failed
+
+    @property
+    def moves_on(self) -> bool:
+        """Whether wider fingers (the next finger slot) are worth trying after this end."""
+        return self in (LearnState.NO_SUCCESS, LearnState.GAVE_UP, LearnState.EXHAUSTED)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,7 +51,7 @@ class LearnResult:
     not_localized: int  # tries that found no object to grasp (not grasp attempts)
     robot_time_s: float
     human_time_s: float
-    state: str  # the bandit's: accepted, gave_up, exhausted; "budget" when it ran out, "no_success"
+    state: LearnState
     # when stop_after_failures attempts lifted nothing
     chosen_index: int | None
 
@@ -108,13 +124,13 @@ def learn_grasps(
     replay(bandit, model, indices)
     attempts = list(model.grasps.attempts)
     tried, lifted = _tried_and_lifted(attempts, indices)
-    state: str | None = None
+    state: LearnState | None = None
     robot_t0, human_t0 = robot.clock.now_s, operator.clock.now_s
     made = successes = lost = 0
     xy = start_xy_m
     while made + lost < budget and (arm := bandit.choose()) is not None:
         if stop_after_failures is not None and tried >= stop_after_failures and not lifted:
-            state = "no_success"
+            state = LearnState.NO_SUCCESS
             break
         result, servo = locate_and_pick(
             robot, model, start_xy_m=xy, height_m=height_m,
@@ -135,7 +151,8 @@ def learn_grasps(
         made += 1
         successes += int(result.success)
     if state is None:
-        state = bandit.outcome.state if bandit.outcome.state != "running" else "budget"
+        running = bandit.outcome.state == "running"
+        state = LearnState.BUDGET if running else LearnState(bandit.outcome.state)
     chosen = _chosen_index(bandit, model, indices)
     grasps = GraspData(
         proposals=proposals,
