@@ -195,3 +195,30 @@ def test_moc_serve_gc_runs_once_from_the_command_line(
     assert main([*args, "--grace-s", "-1"]) == 2
     assert "--grace-s must be >= 0" in capsys.readouterr().err
     assert main(["serve", "gc", "--data", str(tmp_path / "nothing")]) == 2
+
+
+def test_an_upload_folder_committed_while_it_is_listed_is_skipped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from moc.server import staging as staging_module
+    from moc.server.blobs import BlobStore
+
+    staging = staging_module.Staging(BlobStore(tmp_path / "blobs"))
+    gone, kept = "a" * 32, "b" * 32
+    for upload_id in (gone, kept):
+        (staging.pending_root / upload_id).mkdir()
+        (staging.pending_root / upload_id / "f").write_bytes(b"x")
+    real_scandir = staging_module.os.scandir
+
+    def listing_then_commit(path: Any) -> Any:
+        if Path(path) != staging.pending_root:
+            return real_scandir(path)
+        with real_scandir(path) as listing:
+            entries = list(listing)
+        # A commit empties one of the listed folders just after the listing.
+        (staging.pending_root / gone / "f").unlink()
+        (staging.pending_root / gone).rmdir()
+        return iter(entries)
+
+    monkeypatch.setattr(staging_module.os, "scandir", listing_then_commit)
+    assert set(staging.uploads()) == {kept}

@@ -235,11 +235,14 @@ class Staging:
         seen: dict[str, float] = {}
         for entry in os.scandir(self.pending_root):
             if entry.is_dir(follow_symlinks=False) and _UPLOAD_ID.match(entry.name):
-                newest = entry.stat(follow_symlinks=False).st_mtime
-                for inner in os.scandir(entry.path):
-                    with contextlib.suppress(FileNotFoundError):
-                        newest = max(newest, inner.stat(follow_symlinks=False).st_mtime)
-                seen[entry.name] = newest
+                # A commit (or discard) may remove the folder while it is read: it then has
+                # nothing left to collect.
+                with contextlib.suppress(FileNotFoundError):
+                    newest = entry.stat(follow_symlinks=False).st_mtime
+                    for inner in os.scandir(entry.path):
+                        with contextlib.suppress(FileNotFoundError):
+                            newest = max(newest, inner.stat(follow_symlinks=False).st_mtime)
+                    seen[entry.name] = newest
         for path in self.partial_root.glob("*.part"):
             upload_id = path.name.rsplit("-", 1)[0]
             with contextlib.suppress(FileNotFoundError):
