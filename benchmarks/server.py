@@ -1446,12 +1446,22 @@ def photo_queries(seed: int, n: int, objects: int) -> list[tuple[int, bytes, np.
 
 
 def time_photo(
-    url: str, queries: list[tuple[int, bytes, np.ndarray]], ids: list[str], *, warmup: int
+    url: str,
+    queries: list[tuple[int, bytes, np.ndarray]],
+    ids: list[str],
+    *,
+    warmup: int,
+    token: str,
 ) -> dict[str, Any]:
-    """POST each query photo; top-1/top-5 accuracy and latency (after warmup requests)."""
+    """POST each query photo; top-1/top-5 accuracy and latency (after warmup requests).
+
+    The queries carry a lab's token, as a robot's do: anonymous photo searches are rate
+    limited (ServerLimits.anonymous_rate_per_s), and the limiter is not what is measured.
+    """
     import httpx2
 
-    with httpx2.Client(base_url=url, timeout=600.0) as client:
+    headers = {"Authorization": f"Bearer {token}"}
+    with httpx2.Client(base_url=url, timeout=600.0, headers=headers) as client:
         t = time.perf_counter()
         first = client.post("/api/v1/search/photo", params={"top": 5}, content=queries[0][1])
         first.raise_for_status()
@@ -1558,7 +1568,7 @@ def run_photo_uploaded(args: argparse.Namespace, count: int, work: Path) -> dict
         with ThreadPoolExecutor(max_workers=8) as pool:
             list(pool.map(push_all, [folders[i::8] for i in range(8)]))
         upload_s = time.perf_counter() - t
-        measured = time_photo(server.url, queries, ids, warmup=5)
+        measured = time_photo(server.url, queries, ids, warmup=5, token=token)
     return {
         "objects": count,
         "indexing": "real example models pushed through the upload API (8 clients); the "
@@ -1585,6 +1595,7 @@ def run_photo_vectors(
     url = f"sqlite:///{data_dir / 'moc.sqlite3'}"
     catalog = Catalog(make_engine(url))
     catalog.migrate()
+    token = catalog.create_token("photo-lab")
     catalog.engine.dispose()
     loader = BulkLoader(url, world, args.seed + 17)
     loader.grow(count)
@@ -1606,7 +1617,7 @@ def run_photo_vectors(
         # PhotoIndex.refresh starts from seq 0 and advances ~512 versions a query when
         # nothing is new: warm-up queries bring it to the end of the catalog first.
         warmup = 10 + (loader.seq // 500)
-        measured = time_photo(server.url, queries, ids, warmup=warmup)
+        measured = time_photo(server.url, queries, ids, warmup=warmup, token=token)
     return {
         "objects": count,
         "indexing": "synthetic catalog rows (bulk-inserted as in the search benchmark) and "
