@@ -19,19 +19,16 @@ Writes benchmarks/results/bandits.json.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from common import Stopwatch, machine_info, results_path, write_results
 from moc.learning import BANDITS, make_bandit
 
-RESULTS = Path(__file__).resolve().parent / "results" / "bandits.json"
+RESULTS = results_path("bandits")
 ARMS = 50
 GOOD = 0.7
 MAX_BUDGET = 50
@@ -64,61 +61,62 @@ def play(name: str, run: int, strength: float, noise: float) -> tuple[np.ndarray
     return ended_good, bandit.pulls, bandit.outcome.state
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the simulation, print a table, write benchmarks/results/bandits.json."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=2000, help="runs per algorithm and strength")
-    parser.add_argument("--prior-noise", type=float, default=0.25)
-    parser.add_argument("--quick", action="store_true", help="200 runs")
-    parser.add_argument("--out", type=Path, default=RESULTS)
-    args = parser.parse_args(argv)
-    runs = 200 if args.quick else args.runs
-    if runs < 1 or not args.prior_noise >= 0:
-        parser.error("--runs must be >= 1 and --prior-noise >= 0")
-    budgets = list(range(1, MAX_BUDGET + 1))
-    t0 = time.perf_counter()
-    per_strength: dict[str, Any] = {}
-    for strength in STRENGTHS:
-        table: dict[str, Any] = {}
-        hits: dict[str, np.ndarray] = {}
-        for name in BANDITS:
-            good = np.zeros((runs, MAX_BUDGET), dtype=bool)
-            pulls, states = [], {}
-            for run in range(runs):
-                good[run], used, state = play(name, run, strength, args.prior_noise)
-                pulls.append(used)
-                states[state] = states.get(state, 0) + 1
-            hits[name] = good
-            p = good.mean(axis=0)
-            table[name] = {
-                "p_good": [round(float(x), 4) for x in p],
-                "stderr": [round(float(x), 4) for x in np.sqrt(p * (1 - p) / runs)],
-                "pulls_mean": round(float(np.mean(pulls)), 2),
-                "final_states": states,
-            }
-            print(f"  e={strength:g} {name:14s} done", file=sys.stderr, flush=True)
-        # The best method: highest mean P(good) over budgets, among the non-baselines.
-        mine = [n for n in BANDITS if n not in BASELINES]
-        best = max(mine, key=lambda n: float(hits[n].mean()))
-        comparison = {}
-        for base in BASELINES:
-            # Paired difference per budget (same worlds): mean and its standard error.
-            diff = hits[best].astype(float) - hits[base].astype(float)
-            mean, se = diff.mean(axis=0), diff.std(axis=0, ddof=1) / np.sqrt(runs)
-            comparison[base] = {
-                "difference": [round(float(x), 4) for x in mean],
-                "stderr": [round(float(x), 4) for x in se],
-                "never_worse": bool(np.all(mean >= 0)),
-                # Budgets where the best method is worse by more than 2 standard errors.
-                "significantly_worse_at": [
-                    b for b, m, s in zip(budgets, mean, se, strict=True) if m < -2 * s
-                ],
-                "better_at": [b for b, m, s in zip(budgets, mean, se, strict=True) if m > 2 * s],
-            }
-        per_strength[f"{strength:g}"] = {"algorithms": table, "best": best, "versus": comparison}
+def algorithm_runs(
+    name: str, runs: int, strength: float, noise: float
+) -> tuple[dict[str, Any], np.ndarray]:
+    """(P(good) per budget with its standard error, pulls and final states; the per-run
+    table of ending on a good arm) of one algorithm at one prior strength."""
+    good = np.zeros((runs, MAX_BUDGET), dtype=bool)
+    pulls, states = [], {}
+    for run in range(runs):
+        good[run], used, state = play(name, run, strength, noise)
+        pulls.append(used)
+        states[state] = states.get(state, 0) + 1
+    p = good.mean(axis=0)
+    row = {
+        "p_good": [round(float(x), 4) for x in p],
+        "stderr": [round(float(x), 4) for x in np.sqrt(p * (1 - p) / runs)],
+        "pulls_mean": round(float(np.mean(pulls)), 2),
+        "final_states": states,
+    }
+    return row, good
 
+
+def versus(best: np.ndarray, base: np.ndarray, budgets: list[int]) -> dict[str, Any]:
+    """The best method against a baseline: the paired difference per budget (same worlds),
+    its standard error, and where it is more than 2 standard errors either way."""
+    diff = best.astype(float) - base.astype(float)
+    mean, se = diff.mean(axis=0), diff.std(axis=0, ddof=1) / np.sqrt(len(diff))
+    return {
+        "difference": [round(float(x), 4) for x in mean],
+        "stderr": [round(float(x), 4) for x in se],
+        "never_worse": bool(np.all(mean >= 0)),
+        # Budgets where the best method is worse by more than 2 standard errors.
+        "significantly_worse_at": [
+            b for b, m, s in zip(budgets, mean, se, strict=True) if m < -2 * s
+        ],
+        "better_at": [b for b, m, s in zip(budgets, mean, se, strict=True) if m > 2 * s],
+    }
+
+
+def at_strength(strength: float, runs: int, noise: float, budgets: list[int]) -> dict[str, Any]:
+    """Every algorithm at one prior strength, the best of them, and it against the baselines."""
+    table: dict[str, Any] = {}
+    hits: dict[str, np.ndarray] = {}
+    for name in BANDITS:
+        table[name], hits[name] = algorithm_runs(name, runs, strength, noise)
+        print(f"  e={strength:g} {name:14s} done", file=sys.stderr, flush=True)
+    # The best method: highest mean P(good) over budgets, among the non-baselines.
+    mine = [n for n in BANDITS if n not in BASELINES]
+    best = max(mine, key=lambda n: float(hits[n].mean()))
+    comparison = {base: versus(hits[best], hits[base], budgets) for base in BASELINES}
+    return {"algorithms": table, "best": best, "versus": comparison}
+
+
+def make_summary(per_strength: dict[str, Any], budgets: list[int]) -> dict[str, Any]:
+    """The robot's prior strength (e = 1) in full; the comparisons at every strength."""
     robot = per_strength["1"]
-    summary = {
+    return {
         "budgets": budgets,
         "p_good": {name: robot["algorithms"][name]["p_good"] for name in BANDITS},
         "best": robot["best"],
@@ -139,25 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         },
         "best_by_strength": {f"e={key}": entry["best"] for key, entry in per_strength.items()},
     }
-    result = {
-        "summary": summary,
-        "setup": {
-            "arms": ARMS,
-            "good_threshold": GOOD,
-            "runs": runs,
-            "prior": f"true payout + N(0, {args.prior_noise}^2), clipped to [0, 1], at strength e",
-            "strengths": list(STRENGTHS),
-            "budget_rule": "arm ended on at budget b: the accepted arm if accepted within b pulls, "
-            "else the algorithm's recommendation after b pulls",
-            "stopping": "each algorithm's default StopRule (moc.learning); the original's "
-            "(k 0.7, eps 0.2, accept 0.7, reject 0.95, 50 pulls) unless the method has its own",
-        },
-        "per_strength": per_strength,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
-        "wall_time_s": round(time.perf_counter() - t0, 1),
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+def print_report(per_strength: dict[str, Any]) -> None:
+    """Per strength: P(good) at some budgets and the best method against the baselines."""
     shown = [1, 2, 3, 5, 10, 15, 20, 30, 40, 50]
     for key, entry in per_strength.items():
         print(f"prior strength e = {key}: P(ending on an arm >= {GOOD}) at budgets {shown}")
@@ -170,6 +153,44 @@ def main(argv: list[str] | None = None) -> int:
                 f"better (>2 se) at {len(cmp['better_at'])} budgets, "
                 f"worse (>2 se) at {cmp['significantly_worse_at']}"
             )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulation, print a table, write benchmarks/results/bandits.json."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=2000, help="runs per algorithm and strength")
+    parser.add_argument("--prior-noise", type=float, default=0.25)
+    parser.add_argument("--quick", action="store_true", help="200 runs")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    runs = 200 if args.quick else args.runs
+    if runs < 1 or not args.prior_noise >= 0:
+        parser.error("--runs must be >= 1 and --prior-noise >= 0")
+    budgets = list(range(1, MAX_BUDGET + 1))
+    wall = Stopwatch()
+    per_strength = {
+        f"{strength:g}": at_strength(strength, runs, args.prior_noise, budgets)
+        for strength in STRENGTHS
+    }
+    result = {
+        "summary": make_summary(per_strength, budgets),
+        "setup": {
+            "arms": ARMS,
+            "good_threshold": GOOD,
+            "runs": runs,
+            "prior": f"true payout + N(0, {args.prior_noise}^2), clipped to [0, 1], at strength e",
+            "strengths": list(STRENGTHS),
+            "budget_rule": "arm ended on at budget b: the accepted arm if accepted within b pulls, "
+            "else the algorithm's recommendation after b pulls",
+            "stopping": "each algorithm's default StopRule (moc.learning); the original's "
+            "(k 0.7, eps 0.2, accept 0.7, reject 0.95, 50 pulls) unless the method has its own",
+        },
+        "per_strength": per_strength,
+        "machine": machine_info("platform", "cpus"),
+        "wall_time_s": wall.wall_time_s(),
+    }
+    write_results(args.out, result)
+    print_report(per_strength)
     print(f"wall {result['wall_time_s']} s -> {args.out}")
     return 0
 

@@ -30,7 +30,6 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -39,7 +38,9 @@ from typing import Any
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results" / "grasp_learning.json"
+from common import Stopwatch, machine_info, one_thread_per_worker, results_path, write_results
+
+RESULTS = results_path("grasp_learning")
 ALGORITHMS = ("pcb", "thompson", "probably-good")
 OURS = "probably-good"
 TRIES = 10
@@ -159,27 +160,15 @@ def _rate(tries: list[dict[str, Any]]) -> float | None:
     return round(sum(t["truth"] for t in tries) / len(tries), 3) if tries else None
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark, print a table, write benchmarks/results/grasp_learning.json."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", type=int, default=30)
-    parser.add_argument(
-        "--only", nargs="+", metavar="NAME", help="these objects instead (e.g. ycb:014_lemon)"
-    )
-    parser.add_argument("--budget", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--quick", action="store_true", help="4 objects, budget 10, 3 tries")
-    parser.add_argument("--out", type=Path, default=RESULTS)
-    args = parser.parse_args(argv)
-    count, budget = (4, 10) if args.quick else (args.objects, args.budget)
-    if count < 1 or budget < 1:
-        parser.error("--objects and --budget must be >= 1")
-    names = list(args.only) if args.only else object_names(count)
-    tasks = [(i, n, args.seed, budget, args.quick) for i, n in enumerate(names)]
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    wall0 = time.perf_counter()
+def every_try(row: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every pick on one object: before learning, and each algorithm's after and learning checks."""
+    return row["before"] + [
+        t for a in row["algorithms"].values() for t in a["after"] + a["learning_checks"]
+    ]
+
+
+def run_objects(args: argparse.Namespace, tasks: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
+    """run_object of every task in --workers processes (progress on stderr), by index."""
     rows: list[dict[str, Any]] = []
     with mp.get_context("spawn").Pool(args.workers) as pool:
         for row in pool.imap_unordered(run_object, tasks):
@@ -190,62 +179,63 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     rows.sort(key=lambda r: r["index"])
-    ok = [r for r in rows if "error" not in r]
-    per_object = []
-    for r in ok:
-        algos = r["algorithms"]
-        every_try = r["before"] + [
-            t for a in algos.values() for t in a["after"] + a["learning_checks"]
-        ]
-        per_object.append(
-            {
-                "object": r["object"],
-                "before_success": _rate(r["before"]),
-                "liftable": any(t["truth"] for t in every_try),
-                "finger_slots": r.get("finger_slots"),
-                "selflabel_accuracy": _agreement(every_try),
-                "selflabel_tries": len(every_try),
-                **{
-                    name: {
-                        "after_success": _rate(a["after"]),
-                        "attempts": a["attempts"],
-                        "robot_time_s": a["robot_time_s"],
-                        "human_time_s": a["human_time_s"],
-                        "state": a["state"],
-                    }
-                    for name, a in algos.items()
-                },
+    return rows
+
+
+def object_summary(r: dict[str, Any]) -> dict[str, Any]:
+    """One object: success before, after each algorithm's learning, self-labelling accuracy."""
+    tries = every_try(r)
+    return {
+        "object": r["object"],
+        "before_success": _rate(r["before"]),
+        "liftable": any(t["truth"] for t in tries),
+        "finger_slots": r.get("finger_slots"),
+        "selflabel_accuracy": _agreement(tries),
+        "selflabel_tries": len(tries),
+        **{
+            name: {
+                "after_success": _rate(a["after"]),
+                "attempts": a["attempts"],
+                "robot_time_s": a["robot_time_s"],
+                "human_time_s": a["human_time_s"],
+                "state": a["state"],
             }
+            for name, a in r["algorithms"].items()
+        },
+    }
+
+
+def algorithm_summary(per_object: list[dict[str, Any]], name: str) -> dict[str, Any]:
+    """One algorithm over the objects: mean and worst success after, attempts, robot time."""
+    after = [o[name]["after_success"] for o in per_object]
+    return {
+        "after_success": round(float(np.mean(after)), 3) if after else None,
+        "min_after_success": min(after) if after else None,
+        "learning_attempts_mean": round(
+            float(np.mean([o[name]["attempts"] for o in per_object])), 2
         )
-    labels = [
-        t
-        for r in ok
-        for t in r["before"]
-        + [x for a in r["algorithms"].values() for x in a["after"] + a["learning_checks"]]
-    ]
-    by_algorithm = {}
-    for name in ALGORITHMS:
-        after = [o[name]["after_success"] for o in per_object]
-        by_algorithm[name] = {
-            "after_success": round(float(np.mean(after)), 3) if after else None,
-            "min_after_success": min(after) if after else None,
-            "learning_attempts_mean": round(
-                float(np.mean([o[name]["attempts"] for o in per_object])), 2
-            )
-            if per_object
-            else None,
-            "robot_time_s_mean": round(
-                float(np.mean([o[name]["robot_time_s"] for o in per_object])), 1
-            )
-            if per_object
-            else None,
-            "zero_after_but_liftable": [
-                o["object"] for o in per_object if o[name]["after_success"] == 0 and o["liftable"]
-            ],
-        }
+        if per_object
+        else None,
+        "robot_time_s_mean": round(float(np.mean([o[name]["robot_time_s"] for o in per_object])), 1)
+        if per_object
+        else None,
+        "zero_after_but_liftable": [
+            o["object"] for o in per_object if o[name]["after_success"] == 0 and o["liftable"]
+        ],
+    }
+
+
+def make_summary(
+    args: argparse.Namespace,
+    rows: list[dict[str, Any]],
+    per_object: list[dict[str, Any]],
+    by_algorithm: dict[str, dict[str, Any]],
+    labels: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """Ours (OURS) before and after learning, against Thompson sampling; self-labelling."""
     ours = by_algorithm[OURS]
     same = [o for o in per_object if o[OURS]["after_success"] == o["thompson"]["after_success"]]
-    summary = {
+    return {
         "objects": len(per_object),
         "before_success": round(float(np.mean([o["before_success"] for o in per_object])), 3)
         if per_object
@@ -279,6 +269,49 @@ def main(argv: list[str] | None = None) -> int:
         if per_object and ours["after_success"] is not None
         else None,
     }
+
+
+def print_report(per_object: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+    """Per object: success before, and after / attempts of each algorithm; the summary."""
+    print(
+        f"{'object':28s} {'before':>6s} "
+        + " ".join(f"{a[:10]:>10s}" for a in ALGORITHMS)
+        + "   (after success / attempts)"
+    )
+    for o in per_object:
+        cells = " ".join(
+            f"{o[a]['after_success']:>5.1f}/{o[a]['attempts']:<4d}" for a in ALGORITHMS
+        )
+        print(f"{o['object']:28s} {o['before_success']:>6.2f} {cells}")
+    print(json.dumps(summary))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print a table, write benchmarks/results/grasp_learning.json."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", type=int, default=30)
+    parser.add_argument(
+        "--only", nargs="+", metavar="NAME", help="these objects instead (e.g. ycb:014_lemon)"
+    )
+    parser.add_argument("--budget", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--quick", action="store_true", help="4 objects, budget 10, 3 tries")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    count, budget = (4, 10) if args.quick else (args.objects, args.budget)
+    if count < 1 or budget < 1:
+        parser.error("--objects and --budget must be >= 1")
+    names = list(args.only) if args.only else object_names(count)
+    tasks = [(i, n, args.seed, budget, args.quick) for i, n in enumerate(names)]
+    one_thread_per_worker()
+    wall = Stopwatch()
+    rows = run_objects(args, tasks)
+    ok = [r for r in rows if "error" not in r]
+    per_object = [object_summary(r) for r in ok]
+    labels = [t for r in ok for t in every_try(r)]
+    by_algorithm = {name: algorithm_summary(per_object, name) for name in ALGORITHMS}
+    summary = make_summary(args, rows, per_object, by_algorithm, labels)
     result = {
         "summary": summary,
         "by_algorithm": by_algorithm,
@@ -295,22 +328,11 @@ def main(argv: list[str] | None = None) -> int:
             "quick": args.quick,
             "seed": args.seed,
         },
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
-        "wall_time_s": round(time.perf_counter() - wall0, 1),
+        "machine": machine_info("platform", "cpus"),
+        "wall_time_s": wall.wall_time_s(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(
-        f"{'object':28s} {'before':>6s} "
-        + " ".join(f"{a[:10]:>10s}" for a in ALGORITHMS)
-        + "   (after success / attempts)"
-    )
-    for o in per_object:
-        cells = " ".join(
-            f"{o[a]['after_success']:>5.1f}/{o[a]['attempts']:<4d}" for a in ALGORITHMS
-        )
-        print(f"{o['object']:28s} {o['before_success']:>6.2f} {cells}")
-    print(json.dumps(summary))
+    write_results(args.out, result)
+    print_report(per_object, summary)
     print(f"wall {result['wall_time_s']} s -> {args.out}")
     return 0
 

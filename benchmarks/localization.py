@@ -35,17 +35,17 @@ Usage: MUJOCO_GL=egl PYTHONPATH=src python benchmarks/localization.py [--quick] 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
-import platform
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from common import Stopwatch, machine_line, results_path, write_results
 from moc.errors import LocalizationError, MocError
 from moc.geometry import Pose, crane_pose, rot_z
 from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
@@ -61,7 +61,7 @@ from moc.sim.workcell import SimConfig
 from moc.sim.ycb import available_ycb_objects
 from moc.tasks.servo import capture_registration_crops, servo_to_object
 
-RESULTS = Path(__file__).resolve().parent / "results" / "localization.json"
+RESULTS = results_path("localization")
 SCAN_XY_M = (0.03, -0.03)
 CAMERA_HEIGHTS_M = tuple(float(h) for h in np.linspace(0.255, 0.655, 4))
 START_RADIUS_M = 0.03
@@ -257,6 +257,193 @@ def select(names: list[str], patterns: list[str] | None) -> list[str]:
     return chosen
 
 
+@dataclass(frozen=True, kw_only=True)
+class Scanned:
+    """One object as the robot captured it at the scan spot: templates, symmetry, servo height."""
+
+    inst: str
+    top: float | None  # the IR sensor's reading of the object's top (None: no reading)
+    crops: list[RegistrationCrop]
+    scan_T_object: Pose  # the simulator's pose of the object at the scan spot (for scoring)
+    judged: dict[str, object]  # judge_symmetry's verdict on the declared symmetry
+    order: int  # the symmetry the model records
+    scored_order: int  # the symmetry yaw is scored modulo
+    servo_h: float  # the servo template's camera height
+
+
+def scan_object(robot: SimRobot, name: str) -> Scanned:
+    """Place the object at the scan spot; its top, registration crops and servo template."""
+    robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
+    inst = robot.operator.instance(name)
+    # The IR reading first: a camera height whose hand would hit the object is skipped
+    # (a tall box knocked over by the lowest view would ruin the scan).
+    top = object_top_m(robot)
+    # No reading: nothing within the sensor's 0.4 m of its origin, so the top is lower.
+    top_used = (ir_origin_z_m() - IR_MAX_M) if top is None else top
+    safe = [h for h in CAMERA_HEIGHTS_M if h - 0.105 >= top_used + CLEARANCE_M]
+    safe = safe or [CAMERA_HEIGHTS_M[-1]]
+    crops = capture_registration_crops(
+        robot,
+        hand_T_camera,
+        x_m=SCAN_XY_M[0],
+        y_m=SCAN_XY_M[1],
+        camera_heights_m=safe,
+        camera_x_yaw_rad=math.pi,
+    )
+    scan_T_object = robot.workcell.object_pose(inst)
+    judged = judge_symmetry(robot, inst, crops[0])
+    order = crops[0].rotational_symmetry
+    # Servo with the lowest reachable template that shows the whole object
+    # (moc.perception.registration.servo_template): the finest that sees all of it.
+    reachable = [c for c in crops if c.height_m - 0.105 <= WORKSPACE_MAX_HAND_Z_M] or crops[:1]
+    return Scanned(
+        inst=inst,
+        top=top,
+        crops=crops,
+        scan_T_object=scan_T_object,
+        judged=judged,
+        order=order,
+        # A symmetry the object does not really have must not excuse flips: score raw.
+        scored_order=order if judged["true"] in (None, True) else 1,
+        servo_h=reachable[servo_template(reachable)].height_m,
+    )
+
+
+def final_view_ablations(
+    robot: SimRobot,
+    crop: RegistrationCrop,
+    truth: Pose,
+    scored_order: int,
+    localizers: dict[str, Localizer],
+) -> dict[str, dict[str, float]]:
+    """Each localizer on the final view (camera straight over the object): errors and time."""
+    final_image = robot.camera()
+    out = {}
+    for key, loc in localizers.items():
+        t1 = time.perf_counter()
+        try:
+            reg = loc.locate(final_image, [crop])
+            pe, ye_raw = errors(reg.table_T_object(yaw_if_undefined_rad=reg.camera_yaw_rad), truth)
+            ye_mod = yaw_modulo_deg(ye_raw, scored_order)
+            ye = float("nan") if ye_mod is None else ye_mod
+        except LocalizationError:
+            pe, ye = float("nan"), float("nan")
+        out[f"final_view_{key}"] = {
+            "pos_err_mm": pe,
+            "yaw_err_deg": ye,
+            "ms": 1000 * (time.perf_counter() - t1),
+        }
+    return out
+
+
+def placement(
+    robot: SimRobot,
+    rng: np.random.Generator,
+    name: str,
+    p: int,
+    scanned: Scanned,
+    localizers: dict[str, Localizer],
+) -> dict[str, object]:
+    """The operator places the object at random; the robot servos to it from near the mark."""
+    x = float(rng.uniform(WORKSPACE.x_min_m + MARGIN_M, WORKSPACE.x_max_m - MARGIN_M))
+    y = float(rng.uniform(WORKSPACE.y_min_m + MARGIN_M, WORKSPACE.y_max_m - MARGIN_M))
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+    r = START_RADIUS_M * math.sqrt(float(rng.uniform()))
+    a = float(rng.uniform(-math.pi, math.pi))
+    start = (x + r * math.cos(a), y + r * math.sin(a))
+    now_T_object = robot.workcell.object_pose(scanned.inst)
+    row: dict[str, object] = {
+        "object": name,
+        "placement": p,
+        "x_m": x,
+        "y_m": y,
+        "yaw_deg": math.degrees(yaw),
+        "servo_height_m": scanned.servo_h,
+    }
+    crops = scanned.crops
+    try:
+        t0 = time.perf_counter()
+        res = servo_to_object(
+            robot,
+            crops,
+            start_xy_m=start,
+            yaw_rad=0.0,
+            height_m=scanned.servo_h,
+            localizer=localizers["ours"],
+        )
+        wall = time.perf_counter() - t0
+    except MocError as exc:
+        row.update(failed=f"{type(exc).__name__}: {exc}")
+        return row
+    k = res.registration.template_index
+    truth = now_T_object @ scanned.scan_T_object.inverse() @ registered_frame(crops[k])
+    pos, yaw_raw = errors(res.table_T_object, truth)
+    pos1, yaw1_raw = errors(res.estimates[0], truth)
+    row.update(
+        pos_err_mm=pos,
+        yaw_err_deg=yaw_modulo_deg(yaw_raw, scanned.scored_order),
+        yaw_err_deg_raw=yaw_raw,
+        yaw_defined=res.yaw_defined,
+        symmetry_order=res.symmetry_order,
+        single_shot_yaw_err_deg_raw=yaw1_raw,
+        iterations=res.iterations,
+        converged=res.converged,
+        score=res.registration.score,
+        single_shot_pos_err_mm=pos1,
+        single_shot_yaw_err_deg=yaw_modulo_deg(yaw1_raw, scanned.scored_order),
+        robot_time_s=res.robot_time_s,
+        wall_time_s=wall,
+    )
+    row.update(final_view_ablations(robot, crops[k], truth, scanned.scored_order, localizers))
+    return row
+
+
+def object_summary(
+    name: str, scanned: Scanned, obj_rows: list[dict[str, object]]
+) -> dict[str, object]:
+    """One object over its placements: symmetry, errors, failures."""
+    ok = [rw for rw in obj_rows if "pos_err_mm" in rw]
+    scored_yaw = [float(rw["yaw_err_deg"]) for rw in ok if rw["yaw_err_deg"] is not None]  # type: ignore[arg-type]
+    judged = scanned.judged
+    return {
+        "object": name,
+        "symmetry_detected": symmetry_name(scanned.order),
+        "symmetry_judged_true": judged["true"],
+        "symmetry_judge_top_view_min_ncc": judged["top_view_min_ncc"],
+        "symmetry_judge_oblique_silhouette_min_iou": judged["oblique_silhouette_min_iou"],
+        "yaw_scored_modulo": symmetry_name(scanned.scored_order),
+        "yaw_err_deg_raw_max": float(np.max([rw["yaw_err_deg_raw"] for rw in ok])) if ok else None,
+        "top_m": scanned.top,
+        "templates": len(scanned.crops),
+        "servo_camera_height_m": scanned.servo_h,
+        "placements": len(obj_rows),
+        "failures": len(obj_rows) - len(ok),
+        "pos_err_mm_median": float(np.median([rw["pos_err_mm"] for rw in ok])) if ok else None,
+        "pos_err_mm_max": float(np.max([rw["pos_err_mm"] for rw in ok])) if ok else None,
+        "yaw_err_deg_median": float(np.median(scored_yaw)) if scored_yaw else None,
+        "yaw_err_deg_max": float(np.max(scored_yaw)) if scored_yaw else None,
+        "iterations_median": float(np.median([rw["iterations"] for rw in ok])) if ok else None,
+    }
+
+
+def print_object(summary_obj: dict[str, object], scanned: Scanned, seconds: float) -> None:
+    """One line per object: symmetry, top, servo height, errors, iterations, failures."""
+    s, top = summary_obj, scanned.top
+    print(
+        f"{s['object']!s:28s} sym {symmetry_name(scanned.order):10s} "
+        f"true {scanned.judged['true']!s:5s} "
+        f"top {f'{top:.3f}' if top is not None else '  -  '} "
+        f"h {scanned.servo_h:.3f}  pos med {s['pos_err_mm_median'] or float('nan'):6.2f} "
+        f"max {s['pos_err_mm_max'] or float('nan'):6.2f} mm  yaw med "
+        f"{s['yaw_err_deg_median'] or float('nan'):6.2f} max "
+        f"{s['yaw_err_deg_max'] or float('nan'):7.2f} deg  it "
+        f"{s['iterations_median']}  fail {s['failures']}  "
+        f"({seconds:.0f} s)",
+        flush=True,
+    )
+
+
 def run(args: argparse.Namespace) -> dict[str, object]:
     """Run the benchmark; returns the results document."""
     rng = np.random.default_rng(args.seed)
@@ -266,154 +453,54 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     localizers = {k: Localizer(c) for k, c in ABLATIONS.items()}
     rows: list[dict[str, object]] = []
     per_object: list[dict[str, object]] = []
-    wall0 = time.perf_counter()
+    clock = Stopwatch()
     for name in names:
         t_obj = time.perf_counter()
-        robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
-        inst = robot.operator.instance(name)
-        # The IR reading first: a camera height whose hand would hit the object is skipped
-        # (a tall box knocked over by the lowest view would ruin the scan).
-        top = object_top_m(robot)
-        # No reading: nothing within the sensor's 0.4 m of its origin, so the top is lower.
-        top_used = (ir_origin_z_m() - IR_MAX_M) if top is None else top
-        safe = [h for h in CAMERA_HEIGHTS_M if h - 0.105 >= top_used + CLEARANCE_M]
-        safe = safe or [CAMERA_HEIGHTS_M[-1]]
-        crops = capture_registration_crops(
-            robot,
-            hand_T_camera,
-            x_m=SCAN_XY_M[0],
-            y_m=SCAN_XY_M[1],
-            camera_heights_m=safe,
-            camera_x_yaw_rad=math.pi,
-        )
-        scan_T_object = robot.workcell.object_pose(inst)
-        judged = judge_symmetry(robot, inst, crops[0])
-        order = crops[0].rotational_symmetry
-        # A symmetry the object does not really have must not excuse flips: score raw.
-        scored_order = order if judged["true"] in (None, True) else 1
-        # Servo with the lowest reachable template that shows the whole object
-        # (moc.perception.registration.servo_template): the finest that sees all of it.
-        reachable = [c for c in crops if c.height_m - 0.105 <= WORKSPACE_MAX_HAND_Z_M] or crops[:1]
-        servo_h = reachable[servo_template(reachable)].height_m
-        obj_rows = []
-        for p in range(placements):
-            x = float(rng.uniform(WORKSPACE.x_min_m + MARGIN_M, WORKSPACE.x_max_m - MARGIN_M))
-            y = float(rng.uniform(WORKSPACE.y_min_m + MARGIN_M, WORKSPACE.y_max_m - MARGIN_M))
-            yaw = float(rng.uniform(-math.pi, math.pi))
-            robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
-            r = START_RADIUS_M * math.sqrt(float(rng.uniform()))
-            a = float(rng.uniform(-math.pi, math.pi))
-            start = (x + r * math.cos(a), y + r * math.sin(a))
-            now_T_object = robot.workcell.object_pose(inst)
-            row: dict[str, object] = {
-                "object": name,
-                "placement": p,
-                "x_m": x,
-                "y_m": y,
-                "yaw_deg": math.degrees(yaw),
-                "servo_height_m": servo_h,
-            }
-            try:
-                t0 = time.perf_counter()
-                res = servo_to_object(
-                    robot,
-                    crops,
-                    start_xy_m=start,
-                    yaw_rad=0.0,
-                    height_m=servo_h,
-                    localizer=localizers["ours"],
-                )
-                wall = time.perf_counter() - t0
-            except MocError as exc:
-                row.update(failed=f"{type(exc).__name__}: {exc}")
-                rows.append(row)
-                obj_rows.append(row)
-                continue
-            k = res.registration.template_index
-            truth = now_T_object @ scan_T_object.inverse() @ registered_frame(crops[k])
-            pos, yaw_raw = errors(res.table_T_object, truth)
-            pos1, yaw1_raw = errors(res.estimates[0], truth)
-            yaw_err = yaw_modulo_deg(yaw_raw, scored_order)
-            yaw1 = yaw_modulo_deg(yaw1_raw, scored_order)
-            row.update(
-                pos_err_mm=pos,
-                yaw_err_deg=yaw_err,
-                yaw_err_deg_raw=yaw_raw,
-                yaw_defined=res.yaw_defined,
-                symmetry_order=res.symmetry_order,
-                single_shot_yaw_err_deg_raw=yaw1_raw,
-                iterations=res.iterations,
-                converged=res.converged,
-                score=res.registration.score,
-                single_shot_pos_err_mm=pos1,
-                single_shot_yaw_err_deg=yaw1,
-                robot_time_s=res.robot_time_s,
-                wall_time_s=wall,
-            )
-            # Ablations on the final view (camera straight over the object).
-            final_image = robot.camera()
-            for key, loc in localizers.items():
-                t1 = time.perf_counter()
-                try:
-                    reg = loc.locate(final_image, [crops[k]])
-                    pe, ye_raw = errors(
-                        reg.table_T_object(yaw_if_undefined_rad=reg.camera_yaw_rad), truth
-                    )
-                    ye_mod = yaw_modulo_deg(ye_raw, scored_order)
-                    ye = float("nan") if ye_mod is None else ye_mod
-                except LocalizationError:
-                    pe, ye = float("nan"), float("nan")
-                row[f"final_view_{key}"] = {
-                    "pos_err_mm": pe,
-                    "yaw_err_deg": ye,
-                    "ms": 1000 * (time.perf_counter() - t1),
-                }
-            rows.append(row)
-            obj_rows.append(row)
-        ok = [rw for rw in obj_rows if "pos_err_mm" in rw]
-        scored_yaw = [float(rw["yaw_err_deg"]) for rw in ok if rw["yaw_err_deg"] is not None]  # type: ignore[arg-type]
-        summary_obj = {
-            "object": name,
-            "symmetry_detected": symmetry_name(order),
-            "symmetry_judged_true": judged["true"],
-            "symmetry_judge_top_view_min_ncc": judged["top_view_min_ncc"],
-            "symmetry_judge_oblique_silhouette_min_iou": judged["oblique_silhouette_min_iou"],
-            "yaw_scored_modulo": symmetry_name(scored_order),
-            "yaw_err_deg_raw_max": float(np.max([rw["yaw_err_deg_raw"] for rw in ok]))
-            if ok
-            else None,
-            "top_m": top,
-            "templates": len(crops),
-            "servo_camera_height_m": servo_h,
-            "placements": len(obj_rows),
-            "failures": len(obj_rows) - len(ok),
-            "pos_err_mm_median": float(np.median([rw["pos_err_mm"] for rw in ok])) if ok else None,
-            "pos_err_mm_max": float(np.max([rw["pos_err_mm"] for rw in ok])) if ok else None,
-            "yaw_err_deg_median": float(np.median(scored_yaw)) if scored_yaw else None,
-            "yaw_err_deg_max": float(np.max(scored_yaw)) if scored_yaw else None,
-            "iterations_median": float(np.median([rw["iterations"] for rw in ok])) if ok else None,
-        }
-        per_object.append(summary_obj)
-        print(
-            f"{name:28s} sym {symmetry_name(order):10s} true {judged['true']!s:5s} "
-            f"top {f'{top:.3f}' if top is not None else '  -  '} "
-            f"h {servo_h:.3f}  pos med {summary_obj['pos_err_mm_median'] or float('nan'):6.2f} "
-            f"max {summary_obj['pos_err_mm_max'] or float('nan'):6.2f} mm  yaw med "
-            f"{summary_obj['yaw_err_deg_median'] or float('nan'):6.2f} max "
-            f"{summary_obj['yaw_err_deg_max'] or float('nan'):7.2f} deg  it "
-            f"{summary_obj['iterations_median']}  fail {summary_obj['failures']}  "
-            f"({time.perf_counter() - t_obj:.0f} s)",
-            flush=True,
-        )
-        robot.workcell.remove_object(inst)
+        scanned = scan_object(robot, name)
+        obj_rows = [placement(robot, rng, name, p, scanned, localizers) for p in range(placements)]
+        rows += obj_rows
+        per_object.append(object_summary(name, scanned, obj_rows))
+        print_object(per_object[-1], scanned, time.perf_counter() - t_obj)
+        robot.workcell.remove_object(scanned.inst)
     robot.workcell.close()
-    return assemble(rows, per_object, names, args, time.perf_counter() - wall0)
+    return assemble(rows, per_object, names, args, clock.s())
 
 
 def pct(values: list[float], q: float) -> float | None:
     """Percentile of finite values, None when empty."""
     arr = np.asarray([v for v in values if math.isfinite(v)])
     return float(np.percentile(arr, q)) if arr.size else None
+
+
+def ablation_summary(ok: list[dict[str, object]]) -> dict[str, dict[str, float | None]]:
+    """Per localizer on the final views of the placements that servoed: errors and time."""
+    ablation = {}
+    for key in ABLATIONS:
+        pe = [float(r[f"final_view_{key}"]["pos_err_mm"]) for r in ok]  # type: ignore[index]
+        ye = [float(r[f"final_view_{key}"]["yaw_err_deg"]) for r in ok]  # type: ignore[index]
+        ms = [float(r[f"final_view_{key}"]["ms"]) for r in ok]  # type: ignore[index]
+        ablation[key] = {
+            "pos_err_mm_median": pct(pe, 50),
+            "pos_err_mm_p95": pct(pe, 95),
+            "yaw_err_deg_median": pct(ye, 50),
+            "yaw_err_deg_p95": pct(ye, 95),
+            "ms_median": pct(ms, 50),
+        }
+    return ablation
+
+
+def symmetry_summary(per_object: list[dict[str, object]]) -> dict[str, object]:
+    """The symmetries the robot declared, and how many the simulator judged true."""
+    symmetric = [o for o in per_object if o["symmetry_detected"] != "none"]
+    return {
+        "declared": {str(o["object"]): o["symmetry_detected"] for o in symmetric},
+        "judged_true": sum(o["symmetry_judged_true"] is True for o in symmetric),
+        "judged_false": [str(o["object"]) for o in symmetric if o["symmetry_judged_true"] is False],
+        "judge": "simulator renders of the object really turned by each allowed angle "
+        "about the registered origin, against the unturned object: template camera masked "
+        f"NCC >= {GT_SYMMETRY_MIN_NCC} (appearance) and 4 oblique cameras silhouette IoU "
+        f">= {GT_SYMMETRY_MIN_IOU} (shape, e.g. a mug's handle)",
+    }
 
 
 def assemble(
@@ -438,25 +525,13 @@ def assemble(
     def pct_all(values: list[float], q: float) -> float:
         return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
-    ablation = {}
-    for key in ABLATIONS:
-        pe = [float(r[f"final_view_{key}"]["pos_err_mm"]) for r in ok]  # type: ignore[index]
-        ye = [float(r[f"final_view_{key}"]["yaw_err_deg"]) for r in ok]  # type: ignore[index]
-        ms = [float(r[f"final_view_{key}"]["ms"]) for r in ok]  # type: ignore[index]
-        ablation[key] = {
-            "pos_err_mm_median": pct(pe, 50),
-            "pos_err_mm_p95": pct(pe, 95),
-            "yaw_err_deg_median": pct(ye, 50),
-            "yaw_err_deg_p95": pct(ye, 95),
-            "ms_median": pct(ms, 50),
-        }
+    ablation = ablation_summary(ok)
     single_pos = [float(r["single_shot_pos_err_mm"]) for r in ok]  # type: ignore[arg-type]
     single_yaw = [
         float(r["single_shot_yaw_err_deg"])  # type: ignore[arg-type]
         for r in ok
         if r["single_shot_yaw_err_deg"] is not None
     ]
-    symmetric = [o for o in per_object if o["symmetry_detected"] != "none"]
     summary = {
         "objects": len(names),
         "placements": len(rows),
@@ -474,17 +549,7 @@ def assemble(
         "yaw_err_deg_raw_p95": pct_all(yaw_raw_all, 95),
         "flips_over_90deg_raw": sum(v > 90.0 for v in yaw_raw),
         "flips_over_90deg_scored": sum(v > 90.0 for v in yaw),
-        "symmetry": {
-            "declared": {str(o["object"]): o["symmetry_detected"] for o in symmetric},
-            "judged_true": sum(o["symmetry_judged_true"] is True for o in symmetric),
-            "judged_false": [
-                str(o["object"]) for o in symmetric if o["symmetry_judged_true"] is False
-            ],
-            "judge": "simulator renders of the object really turned by each allowed angle "
-            "about the registered origin, against the unturned object: template camera masked "
-            f"NCC >= {GT_SYMMETRY_MIN_NCC} (appearance) and 4 oblique cameras silhouette IoU "
-            f">= {GT_SYMMETRY_MIN_IOU} (shape, e.g. a mug's handle)",
-        },
+        "symmetry": symmetry_summary(per_object),
         "servo_iterations_median": pct([float(r["iterations"]) for r in ok], 50),  # type: ignore[arg-type]
         "servo_iterations_max": max((int(r["iterations"]) for r in ok), default=0),  # type: ignore[call-overload]
         "converged_fraction": (sum(bool(r["converged"]) for r in ok) / len(ok)) if ok else 0.0,
@@ -507,8 +572,7 @@ def assemble(
         },
         "seed": args.seed,
         "quick": args.quick,
-        "machine": f"{platform.node()} {platform.machine()} {platform.processor() or ''} "
-        f"{os.cpu_count()} cpus, python {platform.python_version()}",
+        "machine": machine_line(),
         "wall_time_s": wall_s,
         "ycb_dir": os.environ.get("MOC_YCB_DIR", "(packaged six)"),
     }
@@ -560,8 +624,7 @@ def main(argv: list[str] | None = None) -> int:
             f"  yaw med {v['yaw_err_deg_median']:.3f} p95 {v['yaw_err_deg_p95']:.3f} deg"
             f"  {v['ms_median']:.0f} ms"
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    write_results(args.out, doc, indent=1, default=float)
     print(f"\nwrote {args.out}")
     return 0
 

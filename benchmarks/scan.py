@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from common import machine_info, results_path, write_results
 from moc.model import write_model
 from moc.scan.basic import scan_object
 from moc.sim.robot import SimRobot
@@ -29,20 +28,14 @@ from moc.sim.workcell import SimConfig
 
 REFERENCE_S = {"basic": 1380.0, "minimal": 330.0}
 DEFAULT_OBJECTS = ("ycb:025_mug", "ycb:024_bowl", "ycb:031_spoon", "proc:1", "proc:2", "proc:3")
-RESULTS = Path(__file__).resolve().parent / "results" / "scan.json"
-
-
-def _machine() -> dict[str, object]:
-    import mujoco
-
-    return {
-        "platform": platform.platform(),
-        "processor": platform.machine(),
-        "cpus": os.cpu_count(),
-        "python": platform.python_version(),
-        "mujoco": mujoco.__version__,
-        "gl": os.environ.get("MUJOCO_GL", ""),
-    }
+RESULTS = results_path("scan")
+NOTES = [
+    "every scan calibrates from scratch (no cached calibration), so robot time "
+    "includes the calibration phase; a robot with a cached calibration saves it",
+    "robot time comes from moc.robot.TimeModel: joint travel at 0.5 of Baxter's "
+    "speed limits, 0.25 s ramps, 0.3 s settle per stop, 0.05 s per capture; "
+    "IR raster readings are streamed at 30 Hz while the arm moves",
+]
 
 
 def _one(name: str, kind: str, seed: int, cache_dir: str, out_dir: Path) -> dict[str, object]:
@@ -78,7 +71,51 @@ def _one(name: str, kind: str, seed: int, cache_dir: str, out_dir: Path) -> dict
     }
 
 
+def phase_medians(runs: list[dict[str, object]]) -> dict[str, dict[str, float]]:
+    """Per scan kind, the median robot time of each phase over objects."""
+    phase_names = sorted({p for r in runs for p in r["phases_robot_s"]})  # type: ignore[attr-defined]
+    return {
+        kind: {
+            p: round(
+                statistics.median(
+                    float(r["phases_robot_s"].get(p, 0.0))  # type: ignore[attr-defined]
+                    for r in runs
+                    if r["kind"] == kind
+                ),
+                2,
+            )
+            for p in phase_names
+        }
+        for kind in ("basic", "minimal")
+    }
+
+
+def make_summary(runs: list[dict[str, object]], objects: int) -> dict[str, object]:
+    """Medians over objects of robot, wall and build time, against the reference."""
+
+    def med(kind: str, key: str) -> float:
+        return round(statistics.median(float(r[key]) for r in runs if r["kind"] == kind), 2)
+
+    return {
+        "basic_robot_time_s": med("basic", "robot_time_s"),
+        "minimal_robot_time_s": med("minimal", "robot_time_s"),
+        "basic_wall_time_s": med("basic", "wall_time_s"),
+        "minimal_wall_time_s": med("minimal", "wall_time_s"),
+        "build_time_s": round(statistics.median(float(r["build_time_s"]) for r in runs), 2),
+        "build_time_max_s": round(max(float(r["build_time_s"]) for r in runs), 2),
+        "basic_robot_time_without_calibration_s": med("basic", "robot_time_without_calibration_s"),
+        "minimal_robot_time_without_calibration_s": med(
+            "minimal", "robot_time_without_calibration_s"
+        ),
+        "basic_vs_reference": round(med("basic", "robot_time_s") / REFERENCE_S["basic"], 3),
+        "minimal_vs_reference": round(med("minimal", "robot_time_s") / REFERENCE_S["minimal"], 3),
+        "objects": objects,
+        "statistic": "median over objects",
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Scan each object (basic, then minimal), print a line a scan, write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", default=",".join(DEFAULT_OBJECTS))
     parser.add_argument("--seed", type=int, default=0)
@@ -98,44 +135,10 @@ def main(argv: list[str] | None = None) -> int:
                     f"build {row['build_time_s']:5.2f} s  phases {row['phases_robot_s']}",
                     flush=True,
                 )
-
-    def med(kind: str, key: str) -> float:
-        return round(statistics.median(float(r[key]) for r in runs if r["kind"] == kind), 2)
-
-    phase_names = sorted({p for r in runs for p in r["phases_robot_s"]})  # type: ignore[attr-defined]
-    per_phase = {
-        kind: {
-            p: round(
-                statistics.median(
-                    float(r["phases_robot_s"].get(p, 0.0))  # type: ignore[attr-defined]
-                    for r in runs
-                    if r["kind"] == kind
-                ),
-                2,
-            )
-            for p in phase_names
-        }
-        for kind in ("basic", "minimal")
-    }
-    summary = {
-        "basic_robot_time_s": med("basic", "robot_time_s"),
-        "minimal_robot_time_s": med("minimal", "robot_time_s"),
-        "basic_wall_time_s": med("basic", "wall_time_s"),
-        "minimal_wall_time_s": med("minimal", "wall_time_s"),
-        "build_time_s": round(statistics.median(float(r["build_time_s"]) for r in runs), 2),
-        "build_time_max_s": round(max(float(r["build_time_s"]) for r in runs), 2),
-        "basic_robot_time_without_calibration_s": med("basic", "robot_time_without_calibration_s"),
-        "minimal_robot_time_without_calibration_s": med(
-            "minimal", "robot_time_without_calibration_s"
-        ),
-        "basic_vs_reference": round(med("basic", "robot_time_s") / REFERENCE_S["basic"], 3),
-        "minimal_vs_reference": round(med("minimal", "robot_time_s") / REFERENCE_S["minimal"], 3),
-        "objects": len(objects),
-        "statistic": "median over objects",
-    }
+    summary = make_summary(runs, len(objects))
     report = {
         "summary": summary,
-        "phases_robot_s_median": per_phase,
+        "phases_robot_s_median": phase_medians(runs),
         "baseline": {
             "source": "REFERENCE.md 'Scan' (Oberlin et al. 2015)",
             "basic_robot_time_s": REFERENCE_S["basic"],
@@ -146,19 +149,12 @@ def main(argv: list[str] | None = None) -> int:
             "minimal_robot_time_s_max": REFERENCE_S["minimal"],
             "build_time_s_max": 10.0,
         },
-        "notes": [
-            "every scan calibrates from scratch (no cached calibration), so robot time "
-            "includes the calibration phase; a robot with a cached calibration saves it",
-            "robot time comes from moc.robot.TimeModel: joint travel at 0.5 of Baxter's "
-            "speed limits, 0.25 s ramps, 0.3 s settle per stop, 0.05 s per capture; "
-            "IR raster readings are streamed at 30 Hz while the arm moves",
-        ],
+        "notes": NOTES,
         "runs": runs,
         "seed": args.seed,
-        "machine": _machine(),
+        "machine": machine_info("platform", "processor", "cpus", "python", "mujoco", "gl"),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_results(args.out, report)
     print(json.dumps(summary, indent=2))
     return 0
 

@@ -21,6 +21,8 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+from common import table_header, table_row
+
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # the catalogue lives with the tests
@@ -226,17 +228,31 @@ def hostile_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def print_hostile(runs: list[dict[str, Any]]) -> None:
     """The hostile part's table."""
-    print(
-        f"\n{'hostile':>10} {'kinds':>6} {'handled':>8} {'4xx':>5} {'2xx':>5} {'5xx':>5} "
-        f"{'idle MiB':>9} {'peak +MiB':>10} {'left B':>8}"
+    columns = (
+        ("hostile", ">10"),
+        ("kinds", ">6"),
+        ("handled", ">8"),
+        ("4xx", ">5"),
+        ("2xx", ">5"),
+        ("5xx", ">5"),
+        ("idle MiB", ">9.1f"),
+        ("peak +MiB", ">10.1f"),
+        ("left B", ">8"),
     )
+    print("\n" + table_header(columns))
     for run in runs:
         left = run["left_after_collection"]
-        print(
-            f"{run['backend']:>10} {run['kinds']:>6} {run['handled']:>8} {run['refused_4xx']:>5} "
-            f"{run['accepted_2xx']:>5} {run['server_errors_5xx']:>5} {run['idle_rss_mib']:>9.1f} "
-            f"{run['peak_rss_mib_over_idle']:>10.1f} "
-            f"{left['unreferenced_blob_bytes'] + left['staged_bytes']:>8}"
+        cells = (
+            run["backend"],
+            run["kinds"],
+            run["handled"],
+            run["refused_4xx"],
+            run["accepted_2xx"],
+            run["server_errors_5xx"],
+            run["idle_rss_mib"],
+            run["peak_rss_mib_over_idle"],
+            left["unreferenced_blob_bytes"] + left["staged_bytes"],
         )
+        print(table_row(columns, cells))
         for o in run["unhandled"]:
             print(f"    unhandled: {o['kind']}: {o['status']} {o['detail'][:100]}")

@@ -7,10 +7,7 @@ Prints a table and writes benchmarks/results/sim_speed.json.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -22,6 +19,7 @@ import moc.sim  # noqa: F401  (picks headless GL before MuJoCo loads)
 import mujoco
 import numpy as np
 
+from common import machine_info, print_table, results_path, write_results
 from moc.geometry import crane_pose
 from moc.sim.baxter import WORKSPACE, WORKSPACE_MAX_HAND_Z_M
 from moc.sim.robot import SimRobot
@@ -40,6 +38,60 @@ def _steps_per_s(workcell: Workcell, steps: int, repeats: int) -> float:
     return statistics.median(runs)
 
 
+def render_fps(robot: SimRobot, frames: int, repeats: int) -> float:
+    """Median wrist-camera frames per second over repeats of frames renders."""
+    robot.camera()  # first frame builds the GL context
+    fps_runs = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(frames):
+            robot.camera()
+        fps_runs.append(frames / (time.perf_counter() - start))
+    return statistics.median(fps_runs)
+
+
+def squeezing_steps_per_s(robot: SimRobot, steps: int, repeats: int) -> float:
+    """Physics with the arm servoing and the gripper squeezing the mug's rim (contacts on
+    the 32-part convex decomposition); closes the robot's workcell."""
+    robot.move_hand(crane_pose(0.03, -0.03 - 0.035, 0.05, 0.0))
+    robot.workcell.set_gripper_target(closed=True)
+    loaded = _steps_per_s(robot.workcell, steps, repeats)
+    robot.workcell.close()
+    return loaded
+
+
+def arm_only_steps_per_s(seed: int, steps: int, repeats: int) -> float:
+    """Physics of the arm alone: this run's baseline."""
+    bare = Workcell(SimConfig(seed=seed))
+    baseline = _steps_per_s(bare, steps, repeats)
+    bare.close()
+    return baseline
+
+
+def ik_solves_per_s(seed: int, solves: int, repeats: int) -> float:
+    """Median IK solves per second over seeded targets in the workspace, each from the last."""
+    robot = SimRobot(SimConfig(seed=seed))
+    rng = np.random.default_rng(seed)
+    targets = [
+        crane_pose(
+            float(rng.uniform(WORKSPACE.x_min_m, WORKSPACE.x_max_m)),
+            float(rng.uniform(WORKSPACE.y_min_m, WORKSPACE.y_max_m)),
+            float(rng.uniform(0.02, WORKSPACE_MAX_HAND_Z_M)),
+            float(rng.uniform(-math.pi, math.pi)),
+        )
+        for _ in range(solves)
+    ]
+    ik_runs = []
+    for _ in range(repeats):
+        q = robot.joint_positions()
+        start = time.perf_counter()
+        for target in targets:
+            q = robot.ik.solve(target, seed=q)
+        ik_runs.append(solves / (time.perf_counter() - start))
+    robot.workcell.close()
+    return statistics.median(ik_runs)
+
+
 def main() -> None:
     """Run the three measurements and write the results file."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -48,58 +100,21 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--solves", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "sim_speed.json"))
+    parser.add_argument("--out", default=str(results_path("sim_speed")))
     args = parser.parse_args()
 
     robot = SimRobot(SimConfig(seed=args.seed, image_width_px=640, image_height_px=400))
     robot.workcell.add_object("ycb:025_mug", x_m=0.03, y_m=-0.03, yaw_rad=0.3)
     robot.move_hand(crane_pose(0.03, -0.03, 0.30, 0.0))
-
-    robot.camera()  # first frame builds the GL context
-    fps_runs = []
-    for _ in range(args.repeats):
-        start = time.perf_counter()
-        for _ in range(args.frames):
-            robot.camera()
-        fps_runs.append(args.frames / (time.perf_counter() - start))
-    render_fps = statistics.median(fps_runs)
-
-    # Physics with the arm servoing and the gripper squeezing the mug's rim (contacts on
-    # the 32-part convex decomposition), against the arm alone as this run's baseline.
-    robot.move_hand(crane_pose(0.03, -0.03 - 0.035, 0.05, 0.0))
-    robot.workcell.set_gripper_target(closed=True)
-    loaded = _steps_per_s(robot.workcell, args.steps, args.repeats)
-    robot.workcell.close()
-    bare = Workcell(SimConfig(seed=args.seed))
-    baseline = _steps_per_s(bare, args.steps, args.repeats)
-    bare.close()
-    physics_steps_per_s = loaded
-
-    robot = SimRobot(SimConfig(seed=args.seed))
-    rng = np.random.default_rng(args.seed)
-    targets = [
-        crane_pose(
-            float(rng.uniform(WORKSPACE.x_min_m, WORKSPACE.x_max_m)),
-            float(rng.uniform(WORKSPACE.y_min_m, WORKSPACE.y_max_m)),
-            float(rng.uniform(0.02, WORKSPACE_MAX_HAND_Z_M)),
-            float(rng.uniform(-math.pi, math.pi)),
-        )
-        for _ in range(args.solves)
-    ]
-    ik_runs = []
-    for _ in range(args.repeats):
-        q = robot.joint_positions()
-        start = time.perf_counter()
-        for target in targets:
-            q = robot.ik.solve(target, seed=q)
-        ik_runs.append(args.solves / (time.perf_counter() - start))
-    ik_solves_per_s = statistics.median(ik_runs)
-    robot.workcell.close()
+    fps = render_fps(robot, args.frames, args.repeats)
+    physics_steps_per_s = squeezing_steps_per_s(robot, args.steps, args.repeats)
+    baseline = arm_only_steps_per_s(args.seed, args.steps, args.repeats)
+    ik_rate = ik_solves_per_s(args.seed, args.solves, args.repeats)
 
     summary = {
-        "render_fps_640x400": round(render_fps, 1),
+        "render_fps_640x400": round(fps, 1),
         "physics_steps_per_s": round(physics_steps_per_s, 0),
-        "ik_solves_per_s": round(ik_solves_per_s, 1),
+        "ik_solves_per_s": round(ik_rate, 1),
     }
     baseline_info = {
         "physics_steps_per_s_arm_only": round(baseline, 0),
@@ -107,9 +122,14 @@ def main() -> None:
         "scene": "right arm servoing, gripper closing on the rim of ycb:025_mug (32 convex parts)",
         "statistic": f"median of {args.repeats} repeats",
     }
-    print(f"{'measure':<22}{'value':>12}{'target':>10}  ok")
-    for key, value in summary.items():
-        print(f"{key:<22}{value:>12}{TARGETS[key]:>10}  {'yes' if value >= TARGETS[key] else 'NO'}")
+    print_table(
+        (("measure", "<22"), ("value", ">12"), ("target", ">10"), ("  ok", "")),
+        (
+            (key, value, TARGETS[key], f"  {'yes' if value >= TARGETS[key] else 'NO'}")
+            for key, value in summary.items()
+        ),
+        sep="",
+    )
     print(
         f"baseline: arm-only physics {baseline_info['physics_steps_per_s_arm_only']:.0f} steps/s; "
         f"with the mug {baseline_info['physics_ratio_with_mug_vs_arm_only']:.2f}x of that"
@@ -125,20 +145,9 @@ def main() -> None:
             "solves": args.solves,
             "repeats": args.repeats,
         },
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "mujoco": mujoco.__version__,
-            "gl": os.environ.get("MUJOCO_GL", ""),
-        },
+        "machine": machine_info("platform", "processor", "cpus", "python", "mujoco", "gl"),
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, out)
+    write_results(Path(args.out), result)
 
 
 if __name__ == "__main__":

@@ -17,18 +17,16 @@ benchmarks/results/table_setting/.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
+from common import Stopwatch, machine_info, print_table, results_path, write_results
+
 ROOT = Path(__file__).resolve().parent
-RESULTS = ROOT / "results" / "table_setting.json"
-PICTURES = ROOT / "results" / "table_setting"
+RESULTS = results_path("table_setting")
 REFERENCE_SCORE = 10
 REFERENCE_SCAN_ROBOT_TIME_S = 3600.0
 
@@ -49,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     roles = [r for r in args.objects.split(",") if r.strip()] or None
     pictures = args.out.parent / "table_setting"
     runs: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
+    wall = Stopwatch()
     for seed in seeds:
         run = table_setting_job(
             seed=seed, scan_kind=args.scan, roles=roles, out_dir=pictures
@@ -97,20 +95,14 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "summary": summary,
         "runs": runs,
-        "machine": {
-            "python": platform.python_version(),
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-        },
-        "wall_time_s": round(time.perf_counter() - t0, 1),
+        "machine": machine_info("python", "platform", "cpus"),
+        "wall_time_s": wall.wall_time_s(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=1) + "\n")
-    tmp.replace(args.out)
-    print(f"\n{'object':>8} {'mean points':>12}")
-    for role, mean in summary["mean_points_by_object"].items():
-        print(f"{role:>8} {mean:>12.2f}")
+    write_results(args.out, result, indent=1)
+    print()
+    print_table(
+        (("object", ">8"), ("mean points", ">12.2f")), summary["mean_points_by_object"].items()
+    )
     print(
         f"\nmean score {summary['mean_score']} (min {summary['min_score']}, untouched "
         f"{summary['untouched_mean_score']}; reference {REFERENCE_SCORE}), scan robot time "
