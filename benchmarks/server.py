@@ -53,7 +53,14 @@ from server_parts.ingest import run_ingest
 from server_parts.photo import run_photo_uploaded, run_photo_vectors
 from server_parts.postgres import PG_ADMIN_URL, PG_DATABASES, pg_drop, pg_recreate
 from server_parts.process import serve
-from server_parts.report import BASELINE, MEASURED, make_summary, merge_results, print_tables
+from server_parts.report import (
+    BASELINE,
+    MEASURED,
+    make_summary,
+    merge_results,
+    print_tables,
+    record_runs,
+)
 from server_parts.search import run_search
 from server_parts.shared import RESULTS, parse_sizes, process_cpu_s, server_machine_info
 from server_parts.synthetic import World, check_schema, make_world
@@ -219,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.is_file() and not args.quick and not args.replace:
         # Parts not run now keep their last measurement (named in runs).
         out = merge_results(json.loads(args.out.read_text()), out, parts)
+    else:
+        out = record_runs(out, parts)
     write_results(args.out, out, indent=2, default=str)
     print_tables(out)
     return 0

@@ -312,7 +312,18 @@ def merge_results(previous: dict[str, Any], out: dict[str, Any], ran: set[str]) 
     for part in PARTS:
         if part in ran and part in out:
             merged[part] = out[part]
-    runs = dict(previous.get("runs", {}))
+    merged["runs"] = dict(previous.get("runs", {}))
+    merged["summary"] = make_summary({p: merged[p] for p in PARTS if p in merged})
+    return record_runs(merged, ran)
+
+
+# The server benchmark drives no robot: the lab/ideal world profiles do not apply to it.
+WORLD = "none (server only: no robot, so no lab/ideal world profile)"
+
+
+def record_runs(out: dict[str, Any], ran: set[str]) -> dict[str, Any]:
+    """out with runs (and its summary) naming the commit and command of each part run now."""
+    runs = dict(out.get("runs", {}))
     for part in sorted(ran & set(PARTS)):
         runs[part] = {
             "commit": git_commit(),
@@ -321,6 +332,10 @@ def merge_results(previous: dict[str, Any], out: dict[str, Any], ran: set[str]) 
             + " ".join(sys.argv[1:]),
             "machine": out["machine"],
         }
-    merged["runs"] = runs
-    merged["summary"] = make_summary({p: merged[p] for p in PARTS if p in merged})
-    return merged
+    out["runs"] = runs
+    out["summary"]["world"] = WORLD
+    out["summary"]["runs"] = {
+        part: {"commit": run["commit"], "command": run.get("command", "")}
+        for part, run in runs.items()
+    }
+    return out
