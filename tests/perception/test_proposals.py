@@ -388,3 +388,21 @@ def test_detection_quality_on_procedural_objects(clean: Workcell, table_referenc
     assert len(ious) == 12  # every one gives exactly one box
     assert contained == 12
     assert found >= 10
+
+
+def test_pieces_side_by_side_are_one_box_and_far_apart_are_not() -> None:
+    from moc.model import BoundingBox
+    from moc.perception.proposals import merged_if_one_cluster
+
+    top = BoundingBox(x_px=335, y_px=80, width_px=110, height_px=125)
+    bottom = BoundingBox(x_px=245, y_px=215, width_px=95, height_px=165)  # 10 px below
+    union = merged_if_one_cluster([top, bottom], gap_px=30.0)
+    assert union == BoundingBox(x_px=245, y_px=80, width_px=200, height_px=300)
+    # A chain: each piece near the next is enough.
+    third = BoundingBox(x_px=460, y_px=90, width_px=40, height_px=40)  # 15 px right of top
+    assert merged_if_one_cluster([bottom, third, top], gap_px=30.0) is not None
+    # Something 5 cm away is not a piece of the object.
+    far = BoundingBox(x_px=40, y_px=20, width_px=50, height_px=50)
+    assert merged_if_one_cluster([top, bottom, far], gap_px=30.0) is None
+    assert merged_if_one_cluster([top, bottom], gap_px=5.0) is None
+    assert merged_if_one_cluster([], gap_px=30.0) is None

@@ -7,6 +7,7 @@ CalibratedRobot's undistorted images; the ideal robot recovers the published cam
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from dataclasses import replace
@@ -15,9 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from numpy.typing import NDArray
 
-from moc.geometry import Pose, crane_pose
+from moc.geometry import crane_pose
 from moc.perception.proposals import calibrate_reference_level, propose_objects
 from moc.robot.calibrated import CalibratedRobot
 from moc.robot.camera_model import CameraCalibration
@@ -30,12 +30,10 @@ from moc.scan.self_calibration import load_or_calibrate
 from moc.sim.config import SimConfig
 from moc.sim.realism import ArmErrors, draw_imperfections
 from moc.sim.robot import SimRobot
-from moc.types import CameraIntrinsics
+from moc.sim.scoring import gripper_vs_camera_mm, lens_errors
 
 LAB_SEEDS = (1, 2, 3, 4, 5)
 BOARD = checkerboard_of("board:checker9x6_20mm")
-# The lens is fitted where the board's corners reach; the outermost pixels are extrapolated.
-EDGE_PX = 12
 
 
 @pytest.fixture(scope="module")
@@ -59,79 +57,9 @@ def calibrated_robots(
         robot.close()
 
 
-def _displacement_px(k: CameraIntrinsics, distortion: tuple[float, ...]) -> NDArray[np.float64]:
-    """Where each pixel (every 4th) moves when its distortion is removed, (N, 2) px."""
-    u, v = np.meshgrid(np.arange(0, k.width_px, 4.0), np.arange(0, k.height_px, 4.0))
-    pixels = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
-    undistorted = cv2.undistortPoints(pixels, k.matrix(), np.asarray(distortion), P=k.matrix())
-    return np.asarray(undistorted.reshape(-1, 2) - pixels.reshape(-1, 2))
-
-
 def _lens_errors(robot: SimRobot, cal: CameraCalibration) -> dict[str, float]:
     """Focal (fraction), principal point (px) and distortion (px) errors against the truth."""
-    true_k = robot._wrist.intrinsics
-    k = cal.intrinsics
-    diff = np.linalg.norm(
-        _displacement_px(true_k, robot._wrist.errors.distortion)
-        - _displacement_px(k, cal.distortion),
-        axis=1,
-    )
-    u, v = np.meshgrid(np.arange(0, k.width_px, 4.0), np.arange(0, k.height_px, 4.0))
-    inner = (
-        (u.ravel() >= EDGE_PX)
-        & (u.ravel() < k.width_px - EDGE_PX)
-        & (v.ravel() >= EDGE_PX)
-        & (v.ravel() < k.height_px - EDGE_PX)
-    )
-    return {
-        "focal": max(abs(k.fx_px / true_k.fx_px - 1.0), abs(k.fy_px / true_k.fy_px - 1.0)),
-        "centre_px": math.hypot(k.cx_px - true_k.cx_px, k.cy_px - true_k.cy_px),
-        "distortion_px": float(diff[inner].max()),
-        "distortion_edge_px": float(diff.max()),
-    }
-
-
-def gripper_vs_camera_mm(robot: SimRobot, cal: CameraCalibration) -> NDArray[np.float64]:
-    """For table points seen from scan-like views: how far the real gripper, sent where the
-    calibrated camera locates the point (believed frame), passes from the real point, mm.
-
-    The arm is taken without its per-move rest error (repeatability is not calibration).
-    """
-    offsets = np.asarray(robot.workcell.imperfections.arm.joint_offset_rad)
-    wrist = robot._wrist
-    true_k, true_d = wrist.intrinsics.matrix(), np.asarray(wrist.errors.distortion)
-
-    def true_hand(believed: Pose) -> Pose:
-        q = robot.ik.solve(believed, seed=np.asarray(robot.joint_positions()))
-        return robot.ik.forward(q + offsets)
-
-    errors = []
-    for dx in (-0.08, 0.0, 0.08):
-        for dy in (-0.08, 0.0, 0.08):
-            point = np.array([0.03 + dx, -0.03 + dy, 0.02])
-            for height, yaw in ((0.25, 0.0), (0.40, 1.0), (0.55, -1.0)):
-                believed = camera_centred_hand_pose(
-                    robot, point[0] + 0.02, point[1] - 0.01, height, yaw, cal.hand_T_camera
-                )
-                believed = robot.ik.forward(robot.ik.solve(believed, seed=robot.joint_positions()))
-                camera = true_hand(believed) @ wrist.hand_T_camera
-                seen = camera.inverse().transform_point(point).reshape(1, 3)
-                pixel, _ = cv2.projectPoints(seen, np.zeros(3), np.zeros(3), true_k, true_d)
-                ray = cv2.undistortPoints(
-                    pixel.reshape(1, 1, 2), cal.intrinsics.matrix(), np.asarray(cal.distortion)
-                ).ravel()
-                believed_camera = believed @ cal.hand_T_camera
-                origin = believed_camera.position_m
-                direction = believed_camera.rotation @ np.array([ray[0], ray[1], 1.0])
-                direction /= np.linalg.norm(direction)
-                # The believed point whose gripper pose lands on the real point, on the ray.
-                target = point.copy()
-                for _ in range(3):
-                    on_ray = origin + float(np.dot(target - origin, direction)) * direction
-                    reached = true_hand(crane_pose(*on_ray, 0.0)).position_m
-                    target = point - (reached - on_ray)
-                errors.append(1000.0 * np.linalg.norm(np.cross(target - origin, direction)))
-    return np.asarray(errors)
+    return dataclasses.asdict(lens_errors(robot, cal))
 
 
 # Known misses (issue 17, open): lab robot 2's own-pixel mask covers 17 % of its fingers and
@@ -185,9 +113,9 @@ def test_camera_and_gripper_agree_in_the_believed_frame(calibrated_robots, seed:
     robot, cal = calibrated_robots[seed]
     full = gripper_vs_camera_mm(robot, cal)
     truth = CameraCalibration(
-        intrinsics=robot._wrist.intrinsics,
-        distortion=robot._wrist.errors.distortion,
-        hand_T_camera=robot._wrist.hand_T_camera,
+        intrinsics=robot.wrist_truth.intrinsics,
+        distortion=robot.wrist_truth.errors.distortion,
+        hand_T_camera=robot.wrist_truth.hand_T_camera,
         reprojection_rms_px=0.0,
         views_used=0,
         robot_time_s=0.0,
@@ -216,7 +144,7 @@ def test_an_arm_error_the_same_everywhere_is_absorbed(calibrated_robots) -> None
 def test_the_ideal_robot_recovers_the_published_camera(calibrated_robots) -> None:
     robot, cal = calibrated_robots[-1]
     errors = _lens_errors(robot, cal)
-    assert robot._wrist.intrinsics == robot.intrinsics
+    assert robot.wrist_truth.intrinsics == robot.intrinsics
     assert errors["focal"] < 0.005 and errors["centre_px"] < 2.0, errors
     assert errors["distortion_edge_px"] < 1.0, errors
     assert cal.own_pixels is not None and cal.own_pixels.mean() < 0.001

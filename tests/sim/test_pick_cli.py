@@ -53,6 +53,8 @@ def test_learn_then_pick_uses_the_learned_grasp(box_model: Path) -> None:
     assert set(picked) >= PICK_KEYS and picked["attempts"] == 1
     assert picked["grasp"]["index"] == learned["grasp"]["index"]
     assert picked["truth_self_label_correct"] is True
+    # The pick's servo found the box where it is (a few mm: the ideal robot's servo).
+    assert picked["truth_localization"]["truth_pos_err_mm"] < 3.0
     assert code == (0 if picked["success"] else 1)
     # Resuming: one more attempt is added to the ones already in the model.
     code, more = _json(

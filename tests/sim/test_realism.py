@@ -125,7 +125,7 @@ def test_lab_images_are_noisy_distorted_and_show_the_fingers(make_robot) -> None
     sigma = lab.workcell.imperfections.camera.noise_sigma
     diff = first - second
     assert 0.5 * sigma < diff.std() / math.sqrt(2) < 2.0 * sigma
-    assert lab._wrist.intrinsics != lab.intrinsics
+    assert lab.wrist_truth.intrinsics != lab.intrinsics
     assert lab.workcell.imperfections.camera.distortion[0] > 0.0
     # The fingers: the view with the robot's geoms differs from the same view without.
     wc = lab.workcell

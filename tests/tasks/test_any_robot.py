@@ -177,6 +177,7 @@ def test_learn_and_pick_jobs_run_on_the_forwarding_robot(backend: str, model_dir
 
     picked = pick_job(model_path=model_dir, seed=5, robot=backend)
     assert picked.truth_held == NO_TRUTH == picked.truth_self_label_correct
+    assert picked.truth_localization == NO_TRUTH
     inner = OPENED[-1]  # the test, not the job, reads the simulator's truth
     truly_held = inner.workcell.in_hand(inner.operator.instance(BOX))
     assert picked.success == truly_held, (picked.outcome, picked.evidence)

@@ -6,6 +6,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -275,3 +276,25 @@ def test_the_servo_start_gate_widens_with_a_tall_objects_parallax() -> None:
     assert start_gate_m(0.18, 0.52) == pytest.approx(START_OFFSET_M * 0.52 / 0.34)
     assert start_gate_m(0.40, 0.52) == pytest.approx(2 * START_OFFSET_M)  # capped
     assert start_gate_m(0.60, 0.52) == pytest.approx(START_OFFSET_M)  # above the camera
+
+
+def test_an_unlearned_pick_takes_the_models_first_grasp_not_the_top_score() -> None:
+    from moc.model import GraspEstimate, GraspProposal
+
+    narrow = (0.005, 0.049)
+    wide = (0.062, 0.106)
+    # fit_grasps' order: the best-fitting (narrow) fingers first; a wide-finger grasp
+    # scoring a few percent higher comes later and is not the first pick's.
+    proposals = (
+        GraspProposal(x_m=0.0, y_m=0.0, theta_rad=0.0, score=0.80, finger_gap_m=narrow),
+        GraspProposal(x_m=0.01, y_m=0.0, theta_rad=0.0, score=0.78, finger_gap_m=narrow),
+        GraspProposal(x_m=0.0, y_m=0.01, theta_rad=1.0, score=0.83, finger_gap_m=wide),
+    )
+    grasps = GraspData(proposals=proposals)
+    # best_grasp_index reads only the model's grasps.
+    assert best_grasp_index(SimpleNamespace(grasps=grasps)) == 0
+    # Experience outranks the order: a grasp that worked is the one to use.
+    tried = replace(
+        grasps, estimates=(GraspEstimate(grasp_index=2, successes=2.0, failures=0.0, mean=0.9),)
+    )
+    assert best_grasp_index(SimpleNamespace(grasps=tried)) == 2

@@ -44,6 +44,30 @@ def _snapshot_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate_args(parser: argparse.ArgumentParser) -> None:
+    robot_arg(parser)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulation episode")
+    parser.add_argument(
+        "--force", action="store_true", help="measure anew even when the cached calibration serves"
+    )
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _calibrate_run(args: argparse.Namespace) -> int:
+    from moc.jobs.calibrate import calibrate_job
+
+    summary = calibrate_job(
+        seed=args.seed,
+        force=args.force,
+        progress=progress_printer(not args.quiet and not args.json),
+        robot=args.robot,
+        robot_options=args.robot_options,
+    ).to_dict()
+    print_summary(summary, as_json=args.json)
+    return 0
+
+
 def _scan_args(parser: argparse.ArgumentParser) -> None:
     from moc.scan.data import SCAN_KINDS
 
@@ -328,6 +352,13 @@ COMMANDS: tuple[Command, ...] = (
         example="moc sim snapshot --object ycb:025_mug --out img.png",
         add_arguments=_snapshot_args,
         run=_snapshot_run,
+    ),
+    Command(
+        words=("calibrate",),
+        help="the robot measures its camera, IR sensor and table (the operator helps); cached per robot",
+        example="moc calibrate --robot-option realism=lab --robot-option robot_seed=3 --json",
+        add_arguments=_calibrate_args,
+        run=_calibrate_run,
     ),
     Command(
         words=("scan",),

@@ -12,13 +12,16 @@ import numpy as np
 
 from moc.errors import ConfigError, MocError, NotFoundError
 from moc.fileio import moc_cache_dir
+from moc.geometry import Pose, crane_yaw
 from moc.jobs.layouts import random_placements
-from moc.model import ObjectModel
+from moc.model import CONTINUOUS_SYMMETRY, ObjectModel
 from moc.perception.detector import Detector
+from moc.perception.registration import registered_frame
 from moc.robot import Station
 from moc.robot.calibrated import calibrated
 from moc.scan.calibration import calibration_path, load_calibration
 from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
+from moc.tasks.servo import ServoResult
 
 ProgressCallback = Callable[[str, int, int], None]
 
@@ -131,3 +134,27 @@ def require(
         missing.append("grasp proposals")
     if missing:
         raise ConfigError(f"model {path} needs {' and '.join(missing)} {verb}")
+
+
+def truth_errors(
+    model: ObjectModel, servo: ServoResult, table_T_object: Pose
+) -> dict[str, Any] | str:
+    """Position and yaw errors of the servo's estimate against the simulator's truth
+    (table_T_object: the object's true pose while the servo looked at it)."""
+    truth_info = model.metadata.attributes.get(TRUTH_KEY)
+    if not isinstance(truth_info, dict) or "table_T_object" not in truth_info:
+        return "unknown: the model records no true pose at scan time"
+    estimate = servo.table_T_object
+    scan_T = Pose.from_dict(truth_info["table_T_object"])  # type: ignore[arg-type]
+    frame = registered_frame(model.registration[servo.registration.template_index])
+    true_frame = table_T_object @ scan_T.inverse() @ frame
+    pos_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
+    yaw_diff = crane_yaw(true_frame) - crane_yaw(estimate)
+    order = servo.symmetry_order
+    return {
+        "truth_pos_err_mm": round(pos_err * 1000.0, 2),
+        "truth_yaw_err_deg_raw": round(math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi))), 2),
+        "truth_yaw_err_deg": None
+        if order == CONTINUOUS_SYMMETRY
+        else round(math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi / order))), 2),
+    }

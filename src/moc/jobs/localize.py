@@ -10,21 +10,20 @@ from typing import Any
 
 import numpy as np
 
-from moc.geometry import Pose, crane_yaw
+from moc.geometry import crane_yaw
 from moc.jobs.common import (
     NO_TRUTH,
-    TRUTH_KEY,
     Report,
     calibrated_station,
     model_object,
     place_and_detect,
     require,
+    truth_errors,
 )
-from moc.model import CONTINUOUS_SYMMETRY, ObjectModel, read_model
-from moc.perception.registration import registered_frame
-from moc.robot import DEFAULT_BACKEND, TruthReader, open_station
+from moc.model import CONTINUOUS_SYMMETRY, read_model
+from moc.robot import DEFAULT_BACKEND, open_station
 from moc.tasks.heights import servo_height_m
-from moc.tasks.servo import ServoResult, servo_to_object
+from moc.tasks.servo import servo_to_object
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,29 +59,6 @@ class LocalizeReport(Report):
 def symmetry_name(order: int) -> str:
     """none, continuous or N-fold."""
     return {1: "none", CONTINUOUS_SYMMETRY: "continuous"}.get(order, f"{order}-fold")
-
-
-def _truth_errors(
-    model: ObjectModel, servo: ServoResult, truth: TruthReader, name: str
-) -> dict[str, Any] | str:
-    """Position and yaw errors of the servo's estimate against the simulator's truth."""
-    truth_info = model.metadata.attributes.get(TRUTH_KEY)
-    if not isinstance(truth_info, dict) or "table_T_object" not in truth_info:
-        return "unknown: the model records no true pose at scan time"
-    estimate = servo.table_T_object
-    scan_T = Pose.from_dict(truth_info["table_T_object"])  # type: ignore[arg-type]
-    frame = registered_frame(model.registration[servo.registration.template_index])
-    true_frame = truth.object_pose(name) @ scan_T.inverse() @ frame
-    pos_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
-    yaw_diff = crane_yaw(true_frame) - crane_yaw(estimate)
-    order = servo.symmetry_order
-    return {
-        "truth_pos_err_mm": round(pos_err * 1000.0, 2),
-        "truth_yaw_err_deg_raw": round(math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi))), 2),
-        "truth_yaw_err_deg": None
-        if order == CONTINUOUS_SYMMETRY
-        else round(math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi / order))), 2),
-    }
 
 
 def localize_job(
@@ -126,5 +102,5 @@ def localize_job(
             human_time_s=round(station.operator.clock.now_s, 3),
             truth=NO_TRUTH
             if station.truth is None
-            else _truth_errors(model, servo, station.truth, name),
+            else truth_errors(model, servo, station.truth.object_pose(name)),
         )

@@ -19,6 +19,7 @@ from moc.jobs.common import (
     model_object,
     place_and_detect,
     require,
+    truth_errors,
 )
 from moc.model import read_model, write_model
 from moc.robot import DEFAULT_BACKEND, open_station
@@ -43,6 +44,9 @@ class PickReport(Report):
     human_time_s: float
     truth_held: bool | str  # NO_TRUTH without a truth reader
     truth_self_label_correct: bool | str
+    # Where the pick's servo put the object against the truth (truth_errors), None when it
+    # found no object; NO_TRUTH without a truth reader.
+    truth_localization: dict[str, Any] | str | None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,8 +89,13 @@ def pick_job(
         start = place_and_detect(station, model, name, np.random.default_rng(seed))
         model = fit_grasps(station.robot, model)
         index = best_grasp_index(model)
-        result, _ = pick_with_model(station.robot, station.operator, model, start, index)
+        # The object stays put while the servo looks at it: its pose now is the servo's truth.
+        before = None if station.truth is None else station.truth.object_pose(name)
+        result, servo = pick_with_model(station.robot, station.operator, model, start, index)
         held: bool | str = NO_TRUTH if station.truth is None else station.truth.in_hand(name)
+        located: dict[str, Any] | str | None = NO_TRUTH
+        if before is not None:
+            located = None if servo is None else truth_errors(model, servo, before)
         return PickReport(
             object=name,
             model_id=model.metadata.id,
@@ -99,6 +108,7 @@ def pick_job(
             human_time_s=round(station.operator.clock.now_s, 3),
             truth_held=held,
             truth_self_label_correct=held if isinstance(held, str) else held == result.success,
+            truth_localization=located,
         )
 
 

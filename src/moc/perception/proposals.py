@@ -60,6 +60,7 @@ __all__ = [
     "border_sides",
     "calibrate_reference_level",
     "cell_energy",
+    "merged_if_one_cluster",
     "propose_objects",
     "single_object",
 ]
@@ -373,6 +374,36 @@ def propose_objects(
     ]
     out.sort(key=lambda box: (-box.width_px * box.height_px, box.y_px, box.x_px))
     return out
+
+
+def _box_gap_px(a: BoundingBox, b: BoundingBox) -> float:
+    """The distance between two boxes (0 when they overlap or touch), px."""
+    dx = max(b.x_px - (a.x_px + a.width_px), a.x_px - (b.x_px + b.width_px), 0)
+    dy = max(b.y_px - (a.y_px + a.height_px), a.y_px - (b.y_px + b.height_px), 0)
+    return math.hypot(dx, dy)
+
+
+def merged_if_one_cluster(boxes: Sequence[BoundingBox], gap_px: float) -> BoundingBox | None:
+    """The union of boxes when each is within gap_px of another (one chain of neighbours),
+    else None.
+
+    On a busy table a large, plain object's outline can break where its colour is close to
+    the table's, and its printed parts come out as boxes of their own, side by side.
+    """
+    if not boxes:
+        return None
+    joined, rest = [boxes[0]], list(boxes[1:])
+    while rest:
+        near = [b for b in rest if any(_box_gap_px(a, b) <= gap_px for a in joined)]
+        if not near:
+            return None
+        joined += near
+        rest = [b for b in rest if b not in near]
+    x0 = min(b.x_px for b in joined)
+    y0 = min(b.y_px for b in joined)
+    x1 = max(b.x_px + b.width_px for b in joined)
+    y1 = max(b.y_px + b.height_px for b in joined)
+    return BoundingBox(x_px=x0, y_px=y0, width_px=x1 - x0, height_px=y1 - y0)
 
 
 def border_sides(

@@ -85,3 +85,16 @@ def checkerboard_of(name: str) -> Checkerboard:
         inner_rows=int(match.group(2)),
         square_m=float(match.group(3)) / 1000.0,
     )
+
+
+_BOX_KEY = re.compile(r"^box:(\d+(?:\.\d+)?)x(\d+(?:\.\d+)?)x(\d+(?:\.\d+)?)$")
+
+
+def box_size_of(name: str) -> tuple[float, float, float] | None:
+    """(x, y, z) in metres of a `box:WxDxH` target (millimetres in the name); None when the
+    target is not a box of known size."""
+    match = _BOX_KEY.match(name)
+    if match is None:
+        return None
+    x, y, z = (float(match.group(i)) / 1000.0 for i in (1, 2, 3))
+    return x, y, z

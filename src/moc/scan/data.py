@@ -46,6 +46,10 @@ class ScanConfig:
     placement_yaw_error_rad: float = 0.0
     locate_camera_height_m: float = 0.40
     locate_iterations: int = 2
+    # Proposals this close (table metres) in the locate view are pieces of the one object the
+    # operator put down (a plain object's outline breaks on a busy table); farther apart,
+    # something else is on the scan spot and the scan stops.
+    pieces_gap_m: float = 0.015
     crops: CropPlanConfig = field(default_factory=CropPlanConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     reference: ReferencePlanConfig = field(default_factory=ReferencePlanConfig)  # plan "reference"
@@ -65,6 +69,8 @@ class ScanConfig:
             )
         if self.locate_iterations < 1:
             raise ConfigError("locate_iterations must be >= 1")
+        if not 0.0 <= self.pieces_gap_m <= 0.05:
+            raise ConfigError(f"pieces_gap_m must be in [0, 0.05], got {self.pieces_gap_m}")
         if not 0.0 <= self.placement_yaw_error_rad <= math.pi:
             raise ConfigError(
                 f"placement_yaw_error_rad must be in [0, π], got {self.placement_yaw_error_rad}"

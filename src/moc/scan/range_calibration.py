@@ -8,11 +8,13 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import map_coordinates
 
 from moc.errors import ConfigError
 from moc.geometry import Pose, crane_pose
 from moc.perception.registration import pixel_ray_table
 from moc.robot.interface import Operator, Robot
+from moc.robot.targets import box_size_of
 from moc.scan.calibration import CalibrationConfig, beam_points_m
 from moc.scan.camera_calibration import camera_centred_hand_pose
 from moc.types import Image, RangeSample
@@ -78,7 +80,7 @@ def target_footprint_px(bare: Image, seen: Image) -> tuple[float, float, float]:
         raise ConfigError("the calibration target did not show up in the camera; was it placed?")
     _, mask = cv2.threshold(diff_u8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if count < 2:
         raise ConfigError("the calibration target did not show up in the camera; was it placed?")
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
@@ -88,11 +90,111 @@ def target_footprint_px(bare: Image, seen: Image) -> tuple[float, float, float]:
         raise ConfigError(
             "the calibration target touches the image border; put it on the calibration patch"
         )
-    u, v = centroids[largest]
-    points = np.column_stack(np.nonzero(labels == largest)[::-1]).astype(np.float32)
+    top = _top_face(seen.rgb, labels == largest)
+    moments = cv2.moments(top.astype(np.uint8), binaryImage=True)
+    u, v = moments["m10"] / moments["m00"], moments["m01"] / moments["m00"]
+    points = np.column_stack(np.nonzero(top)[::-1]).astype(np.float32)
     (_, _), (side_a, side_b), angle_deg = cv2.minAreaRect(points)
     angle = float(np.radians(angle_deg)) + (0.0 if side_a >= side_b else np.pi / 2.0)
     return float(u), float(v), angle
+
+
+# Colour distance (0-255 per channel) that always counts as the target's top: its shading
+# varies a little across the face under a tilted lamp.
+_TOP_MIN_COLOUR_DISTANCE = 25.0
+
+
+def _top_face(rgb: NDArray[np.uint8], changed: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The target's top within what changed: the largest region of the changed pixels'
+    dominant colour. What changed also holds the target's shadow and, seen off-centre, a
+    side face: both pull a centroid of everything that changed by millimetres."""
+    colours = rgb[changed].astype(np.float64)
+    typical = np.median(colours, axis=0)
+    distance = np.linalg.norm(rgb.astype(np.float64) - typical, axis=2)
+    inside = np.clip(distance[changed], 0, 255).astype(np.uint8).reshape(-1, 1)
+    otsu, _ = cv2.threshold(inside, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    near = changed & (distance <= max(float(otsu), _TOP_MIN_COLOUR_DISTANCE))
+    near_u8 = cv2.morphologyEx(near.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(near_u8, connectivity=8)
+    if count < 2:
+        return changed
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return np.asarray(labels == largest)
+
+
+# The top's outline is searched this far (px) and turned this much (rad) around the rough
+# footprint; then the best is refined to a tenth of the steps.
+_SQUARE_SEARCH_PX = 14.0
+_SQUARE_STEP_PX = 1.0
+_SQUARE_TURN_RAD = float(np.radians(5.0))
+_SQUARE_TURN_STEP_RAD = float(np.radians(0.5))
+
+
+def _edge_strength(rgb: NDArray[np.uint8]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-pixel colour gradient (gx, gy) (H, W) each: the channel with the larger change."""
+    image = rgb.astype(np.float64)
+    gx = np.stack([cv2.Sobel(image[..., c], cv2.CV_64F, 1, 0, ksize=3) for c in range(3)])
+    gy = np.stack([cv2.Sobel(image[..., c], cv2.CV_64F, 0, 1, ksize=3) for c in range(3)])
+    pick = np.argmax(gx**2 + gy**2, axis=0)[None]
+    return np.take_along_axis(gx, pick, 0)[0], np.take_along_axis(gy, pick, 0)[0]
+
+
+def _outline_score(
+    gradient: tuple[NDArray[np.float64], NDArray[np.float64]],
+    centres_px: NDArray[np.float64],
+    angle_rad: float,
+    half_px: tuple[float, float],
+) -> NDArray[np.float64]:
+    """Mean gradient across a rectangle's outline (half sides half_px, turned angle_rad) for
+    each centre (N, 2): high where all four sides lie on edges."""
+    gx, gy = gradient
+    c, s = float(np.cos(angle_rad)), float(np.sin(angle_rad))
+    ex, ey = np.array([c, s]), np.array([-s, c])
+    t = np.linspace(-0.9, 0.9, 25)
+    points, normals = [], []
+    for axis, sign in ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)):
+        normal = (ex if axis == 0 else ey) * sign
+        along = ey if axis == 0 else ex
+        reach = half_px[1 - axis]
+        points.append(normal * half_px[axis] + np.outer(t * reach, along))
+        normals.append(np.repeat(normal[None], len(t), axis=0))
+    offsets, directions = np.concatenate(points), np.concatenate(normals)  # (M, 2)
+    where = centres_px[:, None, :] + offsets[None]  # (N, M, 2)
+    # Bilinear: the search steps are a fraction of a pixel.
+    coords = [where[..., 1].ravel(), where[..., 0].ravel()]
+    at_gx = map_coordinates(gx, coords, order=1, mode="nearest").reshape(where.shape[:2])
+    at_gy = map_coordinates(gy, coords, order=1, mode="nearest").reshape(where.shape[:2])
+    across = at_gx * directions[None, :, 0] + at_gy * directions[None, :, 1]
+    return np.asarray(np.abs(across).mean(axis=1))
+
+
+def fit_top_outline_px(
+    seen: Image, rough_px: tuple[float, float], angle_rad: float, side_px: tuple[float, float]
+) -> tuple[float, float, float]:
+    """(u, v, angle) of the box top whose outline (sides side_px) lies best on the image's
+    edges near rough_px: the top's own edges, whatever shadows and side faces surround it."""
+    gradient = _edge_strength(seen.rgb)
+    half = (side_px[0] / 2.0, side_px[1] / 2.0)
+    best = (-1.0, rough_px[0], rough_px[1], angle_rad)
+    for step_px, reach_px, turn_step, turn in (
+        (_SQUARE_STEP_PX, _SQUARE_SEARCH_PX, _SQUARE_TURN_STEP_RAD, _SQUARE_TURN_RAD),
+        (
+            _SQUARE_STEP_PX / 5.0,
+            _SQUARE_STEP_PX,
+            _SQUARE_TURN_STEP_RAD / 5.0,
+            _SQUARE_TURN_STEP_RAD,
+        ),
+    ):
+        _, cu, cv, ca = best
+        grid = np.arange(-reach_px, reach_px + 1e-9, step_px)
+        du, dv = np.meshgrid(grid, grid)
+        centres = np.stack([cu + du.ravel(), cv + dv.ravel()], axis=1)
+        for a in np.arange(ca - turn, ca + turn + 1e-9, turn_step):
+            scores = _outline_score(gradient, centres, float(a), half)
+            i = int(np.argmax(scores))
+            if scores[i] > best[0]:
+                best = (float(scores[i]), float(centres[i, 0]), float(centres[i, 1]), float(a))
+    return best[1], best[2], best[3]
 
 
 def line_centre_m(
@@ -233,6 +335,12 @@ def measure_range_xy_offset(
             yaw_rad=yaw,
         )
         top_z = float(np.median(np.concatenate(tops)))
+        size = box_size_of(config.range_xy_target)
+        if size is not None:
+            # The top's outline of known size, not the centroid of everything that changed.
+            depth = float(seen.table_T_camera.position_m[2]) - top_z
+            side_px = (size[0] * fx_px / depth, size[1] * fx_px / depth)
+            u, v, _ = fit_top_outline_px(seen, (u, v), angle, side_px)
         seen_xy = pixel_ray_table(seen.table_T_camera, k, u, v, top_z)[:2]
     finally:
         ax, ay = config.range_xy_aside_xy_m

@@ -16,7 +16,12 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError, MocError, MultipleObjectsError, ObjectTouchesBorderError
 from moc.geometry import Pose, crane_pose
 from moc.model import BoundingBox, Crop, RegistrationCrop
-from moc.perception.proposals import border_sides, calibrate_reference_level, single_object
+from moc.perception.proposals import (
+    border_sides,
+    calibrate_reference_level,
+    merged_if_one_cluster,
+    single_object,
+)
 from moc.perception.registration import (
     centre_on_symmetry,
     confirm_symmetry,
@@ -237,11 +242,14 @@ class _Scanner:
                     raise
                 box = error.box
             except MultipleObjectsError as error:
-                # Things cut by the border (the table's edge) are not the placed object.
+                # Things cut by the border (the table's edge) are not the placed object, and
+                # pieces side by side are pieces of it: one object was put down here.
                 inside = self._clear_of_border(image, error.boxes)
-                if len(inside) != 1:
+                m_per_px = self.cal.m_per_px_at(float(image.table_T_camera.position_m[2]))
+                one = merged_if_one_cluster(inside, cfg.pieces_gap_m / m_per_px)
+                if one is None:
                     raise
-                box = inside[0]
+                box = one
             xy = _box_centre_xy(image, box, self.cal.table_z_m)
             self._report("locate", i + 1, cfg.locate_iterations)
         assert box is not None and image is not None

@@ -8,10 +8,12 @@ poses it reports for the hand, the camera and the range sensor) and what its sen
   everything after it runs on the robot seen through that camera (CalibratedRobot);
 
 - table height: IR readings over the bare table, taken while sweeping, averaged;
-- camera magnification: at each registration height the camera moves sideways by a known
-  distance and the image shift of the textured table (phase correlation) gives metres per
-  pixel at the table plane; a line through m/px against camera height gives the focal
-  length (slope) and the table height seen by the camera (where m/px reaches zero);
+- camera magnification (only when no board was laid: the board gives focal length and the
+  camera's table height better, on any table): at each registration height the camera moves
+  sideways by a known distance and the image shift of the textured table (phase
+  correlation) gives metres per pixel at the table plane; a line through m/px against camera
+  height gives the focal length (slope) and the table height seen by the camera (where m/px
+  reaches zero);
 - IR along-beam offset: the range sensor's table height minus the camera's table height;
 - IR xy offset (needs the operator, who puts a box on the calibration patch and afterwards
   sets it aside): IR lines across the box find its edges where the sensor's published mount
@@ -22,10 +24,12 @@ poses it reports for the hand, the camera and the range sensor) and what its sen
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from moc.geometry import Pose
 from moc.robot.calibrated import calibrated
 from moc.robot.interface import Operator, Robot
 from moc.scan.calibration import (
@@ -71,28 +75,17 @@ def calibrate(
     table_z, noise, _ = measure_table_z(robot, cfg)
     if progress:
         progress("calibration", 1, steps)
-    mags: list[Magnification] = []
-    cx, cy = cfg.centre_xy_m
-    # Lowest first: the table height measurement left the hand low.
-    heights = sorted(cfg.camera_heights_m)
-    for i, cam_z in enumerate(heights):
-        mags.append(
-            measure_magnification(
-                robot,
-                x_m=cx,
-                y_m=cy,
-                camera_z_m=table_z + cam_z,
-                shift_m=cfg.shift_m * cam_z / heights[0],
-                hand_T_camera=hand_T_camera,
-            )
-        )
-        if progress:
-            progress("calibration", i + 2, steps)
-    fx_px, table_z_camera = fit_magnification(mags)
     if camera is not None and camera.table_z_m is not None:
-        # The board's fitted plane is the camera's table, to a fraction of a millimetre and
-        # in the frame of its calibrated mount; the m/px line's intercept is noisier (~1 mm).
+        # The board gave the lens (focal length) and the table under it, to a fraction of a
+        # millimetre and in the frame of its calibrated mount; the magnification line would
+        # measure them again, less well (~1 mm) and only on a textured table: a plain
+        # laminate or a fine cloth shows phase correlation no shift to measure.
+        mags: tuple[Magnification, ...] = ()
+        fx_px = math.sqrt(camera.intrinsics.fx_px * camera.intrinsics.fy_px)
         table_z_camera = camera.table_z_m
+    else:
+        mags = _magnifications(robot, cfg, table_z, hand_T_camera, progress, steps)
+        fx_px, table_z_camera = fit_magnification(mags)
     # A reading too long by b puts the IR table b too low: b = camera z - IR z.
     range_offset = table_z_camera - table_z
     xy: tuple[float, float] | None = None
@@ -117,11 +110,40 @@ def calibrate(
         range_noise_m=noise,
         range_xy_offset_m=None if xy is None else xy_offset_of(xy),
         fx_px=fx_px,
-        magnifications=tuple(mags),
+        magnifications=mags,
         robot_time_s=robot.clock.now_s - t0,
         human_time_s=(operator.clock.now_s - human_t0) if operator is not None else 0.0,
         camera=camera,
     )
+
+
+def _magnifications(
+    robot: Robot,
+    cfg: CalibrationConfig,
+    table_z_m: float,
+    hand_T_camera: Pose,
+    progress: Callable[[str, int, int], None] | None,
+    steps: int,
+) -> tuple[Magnification, ...]:
+    """m/px at the table from each registration height, lowest first (the table height
+    measurement left the hand low)."""
+    mags: list[Magnification] = []
+    cx, cy = cfg.centre_xy_m
+    heights = sorted(cfg.camera_heights_m)
+    for i, cam_z in enumerate(heights):
+        mags.append(
+            measure_magnification(
+                robot,
+                x_m=cx,
+                y_m=cy,
+                camera_z_m=table_z_m + cam_z,
+                shift_m=cfg.shift_m * cam_z / heights[0],
+                hand_T_camera=hand_T_camera,
+            )
+        )
+        if progress:
+            progress("calibration", i + 2, steps)
+    return tuple(mags)
 
 
 def add_range_xy_offset(

@@ -249,6 +249,11 @@ class SimRobot(Closes):
         return self.config.robot_identity
 
     @property
+    def wrist_truth(self) -> WristCamera:
+        """The wrist camera as built (true lens and mount): for scoring, never for deciding."""
+        return self._wrist
+
+    @property
     def intrinsics(self) -> CameraIntrinsics:
         """The wrist camera's intrinsics."""
         return self._intrinsics

@@ -78,7 +78,12 @@ def replay(bandit: Bandit, model: ObjectModel, arms: Sequence[int] | None = None
 
 def best_grasp_index(model: ObjectModel) -> int:
     """The grasp a pick should use: the learned one if any, else the most successful
-    estimate with at least one success, else the top-scored proposal."""
+    estimate with at least one success, else the first proposal.
+
+    A model lists its proposals best first: a scan by score, fit_grasps the best-fitting
+    fingers' grasps first (comfortable before tight). The top score across every finger
+    slot is no choice: scores a few percent apart flip between slots with small changes of
+    the height map, and a grasp for wide fingers closes on nothing of a thin object."""
     grasps = model.grasps
     if not grasps.proposals:
         raise ConfigError(f"model {model.metadata.id} has no grasp proposals")
@@ -87,7 +92,7 @@ def best_grasp_index(model: ObjectModel) -> int:
     tried = [e for e in grasps.estimates if e.successes > 0]
     if tried:
         return max(tried, key=lambda e: e.mean).grasp_index
-    return max(range(len(grasps.proposals)), key=lambda i: grasps.proposals[i].score)
+    return 0
 
 
 def learn_grasps(
