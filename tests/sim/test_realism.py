@@ -21,6 +21,7 @@ from moc.sim.realism import (
     draw_imperfections,
 )
 from moc.sim.robot import SimRobot
+from moc.sim.truth import SimTruth
 
 LOOK = crane_pose(0.05, 0.0, 0.30, 0.2)
 
@@ -82,6 +83,16 @@ def test_the_lab_arm_believes_a_pose_its_joint_errors_move_it_from(make_robot) -
     flaws = lab.workcell.imperfections.arm
     q_true = lab.joint_positions() + np.asarray(flaws.joint_offset_rad) + lab._rest_error
     assert _mm(lab.ik.forward(q_true), lab.workcell.hand_pose()) < 1e-6
+
+
+def test_the_truth_says_where_a_hand_sent_anywhere_really_goes(make_robot) -> None:
+    ideal, lab = make_robot(realism="ideal"), make_robot(realism="lab", robot_seed=3)
+    assert _mm(SimTruth(ideal).hand_pose_reached(LOOK), LOOK) < 0.01  # the IK's tolerance
+    reached = SimTruth(lab).hand_pose_reached(LOOK)
+    assert 0.5 < _mm(reached, LOOK) < 15.0
+    # The same as a real move to it, but for the move's own rest error.
+    lab.move_hand(LOOK)
+    assert _mm(reached, lab.workcell.hand_pose()) < 1.0
 
 
 def test_the_lab_arm_comes_to_rest_differently_on_every_move(make_robot) -> None:

@@ -12,15 +12,20 @@ import numpy as np
 
 from moc.errors import ConfigError, MocError, NotFoundError
 from moc.fileio import moc_cache_dir
-from moc.geometry import Pose, crane_yaw
+from moc.geometry import Pose, crane_pose, crane_yaw
 from moc.jobs.layouts import random_placements
 from moc.model import CONTINUOUS_SYMMETRY, ObjectModel
 from moc.perception.detector import Detector
 from moc.perception.registration import registered_frame
-from moc.robot import Station
+from moc.robot import Station, TruthReader
 from moc.robot.calibrated import calibrated
 from moc.scan.calibration import calibration_path, load_calibration
-from moc.tasks.scene import add_model_to_detector, detect_objects, overhead_view_points
+from moc.tasks.scene import (
+    add_model_to_detector,
+    detect_objects,
+    overhead_view_points,
+    survey_bare_table,
+)
 from moc.tasks.servo import ServoResult
 
 ProgressCallback = Callable[[str, int, int], None]
@@ -28,6 +33,8 @@ ProgressCallback = Callable[[str, int, int], None]
 # Where a scan on a backend with truth records the object's true pose (for scoring later
 # runs, never for decisions).
 TRUTH_KEY = "sim_truth"
+# Hand height (table frame) at which truth_errors asks where the hand truly goes.
+REACH_Z_M = 0.05
 # What a report says in place of truth on a backend that has none (a real arm).
 NO_TRUTH = "unknown: the robot backend has no truth reader"
 
@@ -91,12 +98,18 @@ def workspace_views(station: Station) -> list[tuple[float, float]]:
 def place_and_detect(
     station: Station, model: ObjectModel, name: str, rng: np.random.Generator
 ) -> tuple[float, float]:
-    """The operator puts name at a random pose; the robot finds it with the model's detector."""
+    """The operator puts name at a random pose; the robot finds it with the model's detector.
+
+    The robot looks at the empty workspace first (survey_bare_table): on a busy table what
+    appeared is the object, where edge proposals see wood grain everywhere.
+    """
+    views = workspace_views(station)
+    bare = survey_bare_table(station.robot, views)
     (x, y, yaw) = random_placements(1, rng, area=station.robot.workspace, margin_m=0.05)[0]
     station.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
     detector = Detector()
     add_model_to_detector(detector, model, label=model.metadata.name)
-    found = detect_objects(station.robot, detector, workspace_views(station))
+    found = detect_objects(station.robot, detector, views, bare=bare)
     if not found:
         raise NotFoundError(f"no object found on the table where {name} was put")
     return found[0].xy_m
@@ -137,22 +150,41 @@ def require(
 
 
 def truth_errors(
-    model: ObjectModel, servo: ServoResult, table_T_object: Pose
+    model: ObjectModel, servo: ServoResult, table_T_object: Pose, truth: TruthReader
 ) -> dict[str, Any] | str:
     """Position and yaw errors of the servo's estimate against the simulator's truth
-    (table_T_object: the object's true pose while the servo looked at it)."""
+    (table_T_object: the object's true pose while the servo looked at it).
+
+    truth_pos_err_mm is where the hand truly goes when sent to the estimate (the robot acts
+    in its own frame, which a lab arm's joint errors put a few millimetres off the world's),
+    against where the hand truly went sent to the registered frame at scan time (moved with
+    the object since); truth_pos_err_belief_mm compares the estimate itself with the world.
+    """
     truth_info = model.metadata.attributes.get(TRUTH_KEY)
     if not isinstance(truth_info, dict) or "table_T_object" not in truth_info:
         return "unknown: the model records no true pose at scan time"
     estimate = servo.table_T_object
     scan_T = Pose.from_dict(truth_info["table_T_object"])  # type: ignore[arg-type]
-    frame = registered_frame(model.registration[servo.registration.template_index])
+    index = servo.registration.template_index
+    frame = registered_frame(model.registration[index])
     true_frame = table_T_object @ scan_T.inverse() @ frame
-    pos_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
+    # The spot the scanning robot's frame truly was (its arm's errors moved it off the
+    # world's), moved with the object since: the hand should go there.
+    reached_at_scan = truth_info.get("registered_reached_m")
+    target = true_frame.position_m
+    if isinstance(reached_at_scan, list) and len(reached_at_scan) == len(model.registration):
+        spot = np.asarray(reached_at_scan[index], dtype=np.float64)
+        target = (table_T_object @ scan_T.inverse()).transform_point(spot)
+    x_m, y_m = (float(v) for v in estimate.position_m[:2])
+    # The hand just above the table there (it cannot go lower; the xy error barely changes).
+    reached = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+    pos_err = float(np.linalg.norm(target[:2] - reached[:2]))
+    belief_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
     yaw_diff = crane_yaw(true_frame) - crane_yaw(estimate)
     order = servo.symmetry_order
     return {
         "truth_pos_err_mm": round(pos_err * 1000.0, 2),
+        "truth_pos_err_belief_mm": round(belief_err * 1000.0, 2),
         "truth_yaw_err_deg_raw": round(math.degrees(abs(math.remainder(yaw_diff, 2 * math.pi))), 2),
         "truth_yaw_err_deg": None
         if order == CONTINUOUS_SYMMETRY

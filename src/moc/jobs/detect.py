@@ -21,7 +21,12 @@ from moc.jobs.layouts import random_placements
 from moc.model import read_model
 from moc.perception.detector import Detector
 from moc.robot import DEFAULT_BACKEND, TruthReader, open_station
-from moc.tasks.scene import Detection, add_model_to_detector, detect_objects
+from moc.tasks.scene import (
+    Detection,
+    add_model_to_detector,
+    detect_objects,
+    survey_bare_table,
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -83,10 +88,12 @@ def detect_job(
     with open_station(robot, seed=seed, **dict(robot_options or {})) as opened:
         station = calibrated_station(opened)
         placements = random_placements(len(names), rng, area=station.robot.workspace)
+        # The empty table first: what appears on it after is what to detect.
+        views = workspace_views(station)
+        bare = survey_bare_table(station.robot, views)
         for name, (x, y, yaw) in zip(names, placements, strict=True):
             station.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
-        views = workspace_views(station)
-        found = detect_objects(station.robot, detector, views)
+        found = detect_objects(station.robot, detector, views, bare=bare)
         truth_xy = _truth_xy(station.truth, names)
         rows = [_row(det, truth_xy) for det in found]
         model_of = dict(zip([model_object(m) for m in loaded], labels, strict=True))

@@ -102,5 +102,5 @@ def localize_job(
             human_time_s=round(station.operator.clock.now_s, 3),
             truth=NO_TRUTH
             if station.truth is None
-            else truth_errors(model, servo, station.truth.object_pose(name)),
+            else truth_errors(model, servo, station.truth.object_pose(name), station.truth),
         )

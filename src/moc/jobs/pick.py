@@ -89,13 +89,14 @@ def pick_job(
         start = place_and_detect(station, model, name, np.random.default_rng(seed))
         model = fit_grasps(station.robot, model)
         index = best_grasp_index(model)
+        truth = station.truth
         # The object stays put while the servo looks at it: its pose now is the servo's truth.
-        before = None if station.truth is None else station.truth.object_pose(name)
+        before = None if truth is None else truth.object_pose(name)
         result, servo = pick_with_model(station.robot, station.operator, model, start, index)
-        held: bool | str = NO_TRUTH if station.truth is None else station.truth.in_hand(name)
+        held: bool | str = NO_TRUTH if truth is None else truth.in_hand(name)
         located: dict[str, Any] | str | None = NO_TRUTH
-        if before is not None:
-            located = None if servo is None else truth_errors(model, servo, before)
+        if truth is not None and before is not None:
+            located = None if servo is None else truth_errors(model, servo, before, truth)
         return PickReport(
             object=name,
             model_id=model.metadata.id,

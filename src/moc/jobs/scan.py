@@ -9,16 +9,26 @@ from pathlib import Path
 from typing import Any
 
 from moc.errors import ConfigError
+from moc.geometry import Pose, crane_pose
 from moc.jobs.common import (
     NO_TRUTH,
+    REACH_Z_M,
     TRUTH_KEY,
     ProgressCallback,
     Report,
     calibration_cache_dir,
 )
 from moc.model import JsonValue, write_model
-from moc.robot import DEFAULT_BACKEND, open_station
+from moc.perception.registration import registered_frame
+from moc.robot import DEFAULT_BACKEND, TruthReader, open_station
 from moc.scan.basic import build_scan, run_scan
+
+
+def _reached(truth: TruthReader, table_T_frame: Pose) -> JsonValue:
+    """Where the hand truly goes (table x, y, z) sent over a frame, just above the table."""
+    x_m, y_m = (float(v) for v in table_T_frame.position_m[:2])
+    reached = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+    return [float(reached[0]), float(reached[1]), float(table_T_frame.position_m[2])]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -76,6 +86,11 @@ def scan_job(
             extra[TRUTH_KEY] = {
                 "note": "simulator ground truth at scan time, for scoring only",
                 "table_T_object": {k: list(v) for k, v in pose.to_dict().items()},
+                # Where the hand truly went, sent to each registered frame (in this robot's
+                # own frame): the physical spot a later servo on the model must find.
+                "registered_reached_m": [
+                    _reached(station.truth, registered_frame(crop)) for crop in data.registration
+                ],
             }
     result = build_scan(
         data,

@@ -156,6 +156,11 @@ class TruthReader(Protocol):
         """Whether the gripper truly holds the named object."""
         ...
 
+    def hand_pose_reached(self, table_T_hand: Pose) -> Pose:
+        """Where the hand truly goes when the robot sends it to table_T_hand (the pose it
+        believes it reaches): how far the robot's own frame is off, at that pose."""
+        ...
+
     def object_extents_m(self, name: str) -> tuple[float, float, float]:
         """The named object's true bounding box (x, y, z) in its body frame."""
         ...

@@ -58,8 +58,9 @@ class CalibrationConfig:
     range_xy_camera_height_m: float = 0.255  # camera above the table for the target's view
     range_xy_hand_z_m: float = 0.15  # fingertips above the table during the IR lines
     # IR lines across the target, centred where the camera sees it: long enough to reach
-    # the table on both sides of a 6 cm top despite a 1 cm error of either sensor.
-    range_xy_line_m: float = 0.10
+    # the table on both sides of a 6 cm top despite a 1 cm error of either sensor and a first
+    # look 2 cm off (a box half in the arm's shadow); 10 cm lines fell short on dark wood.
+    range_xy_line_m: float = 0.14
     # Two lines per axis, symmetric about the centre: a slightly turned box biases them in
     # opposite directions.
     range_xy_line_offsets_m: tuple[float, ...] = (-0.01, 0.01)

@@ -80,7 +80,7 @@ def target_footprint_px(bare: Image, seen: Image) -> tuple[float, float, float]:
         raise ConfigError("the calibration target did not show up in the camera; was it placed?")
     _, mask = cv2.threshold(diff_u8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if count < 2:
         raise ConfigError("the calibration target did not show up in the camera; was it placed?")
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
@@ -90,44 +90,20 @@ def target_footprint_px(bare: Image, seen: Image) -> tuple[float, float, float]:
         raise ConfigError(
             "the calibration target touches the image border; put it on the calibration patch"
         )
-    top = _top_face(seen.rgb, labels == largest)
-    moments = cv2.moments(top.astype(np.uint8), binaryImage=True)
-    u, v = moments["m10"] / moments["m00"], moments["m01"] / moments["m00"]
-    points = np.column_stack(np.nonzero(top)[::-1]).astype(np.float32)
+    u, v = centroids[largest]
+    points = np.column_stack(np.nonzero(labels == largest)[::-1]).astype(np.float32)
     (_, _), (side_a, side_b), angle_deg = cv2.minAreaRect(points)
     angle = float(np.radians(angle_deg)) + (0.0 if side_a >= side_b else np.pi / 2.0)
     return float(u), float(v), angle
 
 
-# Colour distance (0-255 per channel) that always counts as the target's top: its shading
-# varies a little across the face under a tilted lamp.
-_TOP_MIN_COLOUR_DISTANCE = 25.0
-
-
-def _top_face(rgb: NDArray[np.uint8], changed: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """The target's top within what changed: the largest region of the changed pixels'
-    dominant colour. What changed also holds the target's shadow and, seen off-centre, a
-    side face: both pull a centroid of everything that changed by millimetres."""
-    colours = rgb[changed].astype(np.float64)
-    typical = np.median(colours, axis=0)
-    distance = np.linalg.norm(rgb.astype(np.float64) - typical, axis=2)
-    inside = np.clip(distance[changed], 0, 255).astype(np.uint8).reshape(-1, 1)
-    otsu, _ = cv2.threshold(inside, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    near = changed & (distance <= max(float(otsu), _TOP_MIN_COLOUR_DISTANCE))
-    near_u8 = cv2.morphologyEx(near.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(near_u8, connectivity=8)
-    if count < 2:
-        return changed
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return np.asarray(labels == largest)
-
-
 # The top's outline is searched this far (px) and turned this much (rad) around the rough
-# footprint; then the best is refined to a tenth of the steps.
-_SQUARE_SEARCH_PX = 14.0
-_SQUARE_STEP_PX = 1.0
-_SQUARE_TURN_RAD = float(np.radians(5.0))
-_SQUARE_TURN_STEP_RAD = float(np.radians(0.5))
+# footprint (whose centroid the target's shadow and side faces pull by up to ~15 px); then
+# the best is refined to a fifth of the steps.
+_SQUARE_SEARCH_PX = 24.0
+_SQUARE_STEP_PX = 1.5
+_SQUARE_TURN_RAD = float(np.radians(8.0))
+_SQUARE_TURN_STEP_RAD = float(np.radians(1.0))
 
 
 def _edge_strength(rgb: NDArray[np.uint8]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -316,14 +292,17 @@ def measure_range_xy_offset(
         u, v, angle = target_footprint_px(bare, seen)
         # The calibrated focal length, not the nominal one, scales pixels to metres.
         k = replace(seen.intrinsics, fx_px=fx_px, fy_px=fx_px)
-        rough = pixel_ray_table(seen.table_T_camera, k, u, v, table_z_camera_m)
+        size = box_size_of(config.range_xy_target)
+        # The footprint's centre is mostly the top's: a box's top is size[2] above the table.
+        rough_z = table_z_camera_m + (size[2] if size is not None else 0.0)
+        rough = pixel_ray_table(seen.table_T_camera, k, u, v, rough_z)
         # The side's direction on the table: two points along it, seen through the camera.
         ahead = pixel_ray_table(
             seen.table_T_camera,
             k,
             u + 20.0 * np.cos(angle),
             v + 20.0 * np.sin(angle),
-            table_z_camera_m,
+            rough_z,
         )
         yaw = float(np.arctan2(ahead[1] - rough[1], ahead[0] - rough[0]))
         centres, tops, samples = _lines_across(
@@ -335,7 +314,6 @@ def measure_range_xy_offset(
             yaw_rad=yaw,
         )
         top_z = float(np.median(np.concatenate(tops)))
-        size = box_size_of(config.range_xy_target)
         if size is not None:
             # The top's outline of known size, not the centroid of everything that changed.
             depth = float(seen.table_T_camera.position_m[2]) - top_z

@@ -13,9 +13,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from moc.errors import ConfigError, MocError, MultipleObjectsError, ObjectTouchesBorderError
+from moc.errors import (
+    ConfigError,
+    MocError,
+    MultipleObjectsError,
+    NoObjectError,
+    ObjectTouchesBorderError,
+)
 from moc.geometry import Pose, crane_pose
 from moc.model import BoundingBox, Crop, RegistrationCrop
+from moc.perception.change import appeared_box, changed_mask
 from moc.perception.proposals import (
     border_sides,
     calibrate_reference_level,
@@ -116,6 +123,29 @@ def _box_centre_xy(image: Image, box: BoundingBox, plane_z_m: float) -> NDArray[
     return pixel_ray_table(image.table_T_camera, image.intrinsics, u, v, plane_z_m)[:2]
 
 
+def _table_slide_px(before: Image, after: Image, table_z_m: float) -> tuple[float, float]:
+    """How far (u, v px) the table moved in the image from before to after (camera straight
+    down at one height and yaw): a table point under before's centre, seen in both."""
+    k = before.intrinsics
+    point = pixel_ray_table(before.table_T_camera, k, k.cx_px, k.cy_px, table_z_m)
+    u0, v0 = project_to_image(before, point)
+    u1, v1 = project_to_image(after, point)
+    return u1 - u0, v1 - v0
+
+
+# A proposal and what appeared agree on the object when their boxes overlap this much.
+_AGREE_IOU = 0.5
+
+
+def _box_iou(a: BoundingBox, b: BoundingBox) -> float:
+    """Intersection over union of two boxes."""
+    w = min(a.x_px + a.width_px, b.x_px + b.width_px) - max(a.x_px, b.x_px)
+    h = min(a.y_px + a.height_px, b.y_px + b.height_px) - max(a.y_px, b.y_px)
+    inter = max(0, w) * max(0, h)
+    union = a.width_px * a.height_px + b.width_px * b.height_px - inter
+    return inter / union if union > 0 else 0.0
+
+
 def _crop(image: Image, box: BoundingBox) -> tuple[NDArray[np.uint8], BoundingBox]:
     """The image inside box, clipped to the image; the clipped box."""
     h, w = image.rgb.shape[:2]
@@ -147,6 +177,10 @@ class _Scanner:
         self.hand_T_camera = Pose()
         self.calibration: Calibration | None = None
         self.reference_level: float | None = None
+        # The scan spot seen empty from the locate height, just before the object was put
+        # there: what appeared since is the object, on any table (moc.perception.change).
+        self.bare_spot: Image | None = None
+        self.appeared: BoundingBox | None = None  # what appeared there, seen from its pose
         # The calibration is cached under this name: one per physical robot.
         self.robot_id = config.robot_id or robot.identity
 
@@ -215,6 +249,11 @@ class _Scanner:
         if cfg.placement_yaw_rad is not None:
             # The same draw, scaled: seeds give the same positions either way.
             turn = cfg.placement_yaw_rad + cfg.placement_yaw_error_rad * turn / math.pi
+        # The bare look is the locate's (robot time); the putting down is the operator's.
+        self.clock.start("locate")
+        cx, cy = cfg.scan_centre_xy_m
+        self.bare_spot = self.look(cx, cy, cfg.locate_camera_height_m, 0.0)
+        self.clock.start("place")
         self.operator.place_object(
             object_name,
             x_m=cfg.scan_centre_xy_m[0] + radius * math.cos(angle),
@@ -233,29 +272,80 @@ class _Scanner:
         for i in range(cfg.locate_iterations):
             image = self.look(float(xy[0]), float(xy[1]), height, 0.0)
             try:
-                box = single_object(
-                    image.rgb, reference_level=self.reference_level, valid_mask=image.valid_mask
-                )
+                box = self._located_box(image)
             except ObjectTouchesBorderError as error:
                 # Cut off at the border: move towards it and look again.
                 if i + 1 == cfg.locate_iterations or not isinstance(error.box, BoundingBox):
                     raise
                 box = error.box
-            except MultipleObjectsError as error:
-                # Things cut by the border (the table's edge) are not the placed object, and
-                # pieces side by side are pieces of it: one object was put down here.
-                inside = self._clear_of_border(image, error.boxes)
-                m_per_px = self.cal.m_per_px_at(float(image.table_T_camera.position_m[2]))
-                one = merged_if_one_cluster(inside, cfg.pieces_gap_m / m_per_px)
-                if one is None:
-                    raise
-                box = one
             xy = _box_centre_xy(image, box, self.cal.table_z_m)
             self._report("locate", i + 1, cfg.locate_iterations)
         assert box is not None and image is not None
         m_per_px = self.cal.m_per_px_at(float(image.table_T_camera.position_m[2]))
         radius = 0.5 * math.hypot(box.width_px, box.height_px) * m_per_px
         return (float(xy[0]), float(xy[1])), radius
+
+    def _located_box(self, image: Image) -> BoundingBox:
+        """The placed object's box in a locate view.
+
+        What appeared since the spot was seen bare is the object on any table (a busy one
+        hides it from the edge proposals, breaks it up, or shows them a knot in the wood
+        instead); of the proposals, the one that box overlaps most is kept when it agrees
+        (tighter: the change holds the object's shadow too). Without a bare view, the
+        proposals alone.
+        """
+        appeared = None
+        if self.bare_spot is not None:
+            try:
+                appeared = self._appeared_box(image)
+            except NoObjectError:
+                appeared = None  # nothing stood out from the bare view: the proposals say
+        try:
+            proposed = [
+                single_object(
+                    image.rgb, reference_level=self.reference_level, valid_mask=image.valid_mask
+                )
+            ]
+        except MultipleObjectsError as error:
+            # Things cut by the border (the table's edge) are not the placed object, and
+            # pieces side by side are pieces of it: one object was put down here.
+            inside = self._clear_of_border(image, error.boxes)
+            m_per_px = self.cal.m_per_px_at(float(image.table_T_camera.position_m[2]))
+            one = merged_if_one_cluster(inside, self.config.pieces_gap_m / m_per_px)
+            if one is None and appeared is None:
+                raise
+            proposed = [one] if one is not None else inside
+        except (NoObjectError, ObjectTouchesBorderError):
+            if appeared is None:
+                raise
+            proposed = []
+        if appeared is None:
+            return proposed[0]
+        agreeing = [b for b in proposed if _box_iou(b, appeared) >= _AGREE_IOU]
+        return max(agreeing, key=lambda b: _box_iou(b, appeared)) if agreeing else appeared
+
+    def _appeared_box(self, image: Image) -> BoundingBox:
+        """The box of what appeared on the scan spot since it was seen bare (raises
+        ObjectTouchesBorderError with the box when it reaches the border).
+
+        Compared only from where the bare view was taken: from anywhere else the arm's own
+        shadow, which moves with the camera, would be a change too. Other views get the box
+        found there, slid with the table.
+        """
+        bare = self.bare_spot
+        assert bare is not None
+        found = self.appeared
+        dx, dy = _table_slide_px(bare, image, self.cal.table_z_camera_m)
+        if math.hypot(dx, dy) < 1.0 or found is None:
+            change = changed_mask(bare.rgb, image.rgb, valid_mask=image.valid_mask)
+            self.appeared = appeared_box(change)
+            return self.appeared
+        return BoundingBox(
+            x_px=round(found.x_px + dx),
+            y_px=round(found.y_px + dy),
+            width_px=found.width_px,
+            height_px=found.height_px,
+        )
 
     @staticmethod
     def _clear_of_border(image: Image, boxes: Sequence[object]) -> list[BoundingBox]:

@@ -219,6 +219,12 @@ class SimRobot(Closes):
         offset = np.asarray(self._arm_flaws.joint_offset_rad)
         return np.asarray(np.asarray(q_belief) + offset + rest_error, dtype=np.float64)
 
+    def true_hand_pose(self, table_T_hand: Pose) -> Pose:
+        """Where the hand truly ends up sent to table_T_hand (the arm's fixed joint errors,
+        without a move's random rest error): for scoring, never for deciding."""
+        q = self.ik.solve(table_T_hand, seed=np.asarray(self._q_belief))
+        return self.ik.forward(self._true_q(q, np.zeros(7)))
+
     def _settle_error(self) -> FloatArray:
         """A new rest error for the next move (repeatability), drawn per joint."""
         sigma = self._arm_flaws.repeat_sigma_rad

@@ -45,5 +45,5 @@ def open_sim_station(
         backend="sim",
         robot=robot,
         operator=robot.operator,
-        truth=SimTruth(robot.workcell, robot.operator),
+        truth=SimTruth(robot),
     )

@@ -7,17 +7,21 @@ from numpy.typing import NDArray
 
 from moc.geometry import Pose
 from moc.sim.objects import load_object
-from moc.sim.robot import SimOperator
-from moc.sim.workcell import Workcell
+from moc.sim.robot import SimRobot
 
 
 class SimTruth:
     """moc.robot.TruthReader on a workcell: true object poses, what is held, pictures."""
 
-    def __init__(self, workcell: Workcell, operator: SimOperator) -> None:
-        """Truth about the objects operator placed in workcell."""
-        self._workcell = workcell
-        self._operator = operator
+    def __init__(self, robot: SimRobot) -> None:
+        """Truth about robot's workcell, its arm and the objects its operator placed."""
+        self._robot = robot
+        self._workcell = robot.workcell
+        self._operator = robot.operator
+
+    def hand_pose_reached(self, table_T_hand: Pose) -> Pose:
+        """Where the hand truly goes when the robot sends it to table_T_hand (its belief)."""
+        return self._robot.true_hand_pose(table_T_hand)
 
     def object_pose(self, name: str) -> Pose:
         """Where the named object truly is now (table_T_object of its body)."""

@@ -11,10 +11,11 @@ import numpy as np
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import crane_pose
 from moc.model import BoundingBox, ObjectModel
+from moc.perception.change import appeared_regions, changed_mask
 from moc.perception.detector import Detector, Match
 from moc.perception.detector_config import PART_NAMES
 from moc.perception.metric_shape import table_metres_per_px
-from moc.perception.proposals import border_sides, propose_objects
+from moc.perception.proposals import border_sides, calibrate_reference_level, propose_objects
 from moc.perception.registration import pixel_ray_table
 from moc.robot import Robot
 from moc.tasks.heights import camera_above_hand_m
@@ -150,15 +151,59 @@ def second_look_points(
     return chosen
 
 
+@dataclass(frozen=True, kw_only=True)
+class BareTable:
+    """The table seen empty from each detection view, before anything was put down on it."""
+
+    views: tuple[Image, ...]  # one per view point, in the order they were planned
+    # The proposals' level for this table (calibrate_reference_level over the views): a
+    # busy wood or cloth needs a higher one than moc's default table.
+    reference_level: float
+
+
+def survey_bare_table(
+    robot: Robot,
+    view_points_xy_m: Sequence[tuple[float, float]],
+    *,
+    camera_height_m: float = DETECT_CAMERA_HEIGHT_M,
+) -> BareTable:
+    """Look at the empty table from each detection view (robot time: one move and one
+    capture each), for detect_objects to compare with once objects are down."""
+    above_hand_m = camera_above_hand_m(robot)
+    views = []
+    for x_m, y_m in view_points_xy_m:
+        robot.move_hand(crane_pose(x_m, y_m, camera_height_m - above_hand_m, 0.0))
+        views.append(robot.camera())
+    level = calibrate_reference_level([v.rgb for v in views], valid_mask=views[0].valid_mask)
+    return BareTable(views=tuple(views), reference_level=level)
+
+
+def _boxes(
+    image: Image, reference_level: float | None, bare: Image | None
+) -> list[tuple[BoundingBox, bool]]:
+    """(box, cut by the border) of each object proposal in one overhead image: what appeared
+    since the bare view from the same place when there is one, else edge proposals."""
+    if bare is not None:
+        change = changed_mask(bare.rgb, image.rgb, valid_mask=image.valid_mask)
+        return [(box, bool(sides)) for box, sides in appeared_regions(change)]
+    boxes = propose_objects(image.rgb, reference_level=reference_level, valid_mask=image.valid_mask)
+    return [(box, bool(border_sides(box, image.rgb.shape[:2]))) for box in boxes]
+
+
 def _detect_and_cut(
-    image: Image, detector: Detector, *, view: int, reference_level: float | None
+    image: Image,
+    detector: Detector,
+    *,
+    view: int,
+    reference_level: float | None,
+    bare: Image | None = None,
 ) -> tuple[list[Detection], list[BoundingBox]]:
     """(detections of the whole boxes, the boxes cut by the border) of one overhead image."""
     rgb = image.rgb
     found = []
     cut = []
-    for box in propose_objects(rgb, reference_level=reference_level, valid_mask=image.valid_mask):
-        if border_sides(box, rgb.shape[:2]):
+    for box, is_cut in _boxes(image, reference_level, bare):
+        if is_cut:
             cut.append(box)
             continue
         crop = rgb[box.y_px : box.y_px + box.height_px, box.x_px : box.x_px + box.width_px]
@@ -216,13 +261,23 @@ def detect_objects(
     camera_height_m: float = DETECT_CAMERA_HEIGHT_M,
     reference_level: float | None = None,
     second_look: bool = True,
+    bare: BareTable | None = None,
 ) -> list[Detection]:
     """Look down from each view point, detect, and merge sightings of the same object.
 
     With second_look, an object cut by the border of every view it appeared in is looked
     at once more from over its visible part (recentre_point_m, second_look_points); what a
-    second look cuts is not followed further.
+    second look cuts is not followed further. With bare (survey_bare_table over the same
+    view points), the planned views propose what appeared since, and second looks use the
+    bare table's reference level.
     """
+    if bare is not None:
+        if len(bare.views) != len(view_points_xy_m):
+            raise ConfigError(
+                f"the bare table was seen from {len(bare.views)} views, detection plans "
+                f"{len(view_points_xy_m)}: survey the same view points"
+            )
+        reference_level = bare.reference_level
     merged: list[Detection] = []
     whole: list[Detection] = []
     camera_off_hand_xy = np.zeros(2)  # where the camera sits beside the hand (yaw 0)
@@ -236,7 +291,10 @@ def detect_objects(
         robot.move_hand(crane_pose(x_m, y_m, camera_height_m - above_hand_m, 0.0))
         image = robot.camera()
         camera_off_hand_xy = image.table_T_camera.position_m[:2] - robot.hand_pose().position_m[:2]
-        found, cut = _detect_and_cut(image, detector, view=view, reference_level=reference_level)
+        empty = bare.views[view] if bare is not None and view < len(bare.views) else None
+        found, cut = _detect_and_cut(
+            image, detector, view=view, reference_level=reference_level, bare=empty
+        )
         whole.extend(found)
         _merge(merged, found)
         return [recentre_point_m(image, box) for box in cut]
