@@ -15,8 +15,12 @@ minimal ≈ 5.5 min = 330 s) say how well the model reproduces the reference pla
 (reference_plan_basic_s, reference_plan_minimal_s); moc's modelled time against those
 measured times (basic_vs_reference_measured) is context, not the claim.
 
+Both profiles by default (--realism both): the lab world (each object scanned by its own lab
+robot, robot seed = the object's seed) is the headline summary, the ideal world beside it
+(ideal_ablation); every run records its profile.
+
 Usage: python benchmarks/scan.py [--objects ycb:025_mug,proc:1,...] [--seed N] [--quick]
-                                 [--plans moc,reference] [--out PATH]
+                                 [--plans moc,reference] [--realism lab|ideal|both] [--out PATH]
 """
 
 from __future__ import annotations
@@ -76,7 +80,9 @@ def notes() -> list[str]:
 def _one(
     name: str, kind: str, plan: str, seed: int, cache_dir: str, out_dir: Path, realism: str
 ) -> Row:
-    robot = SimRobot(SimConfig(cache_dir=cache_dir, seed=seed, realism=realism))
+    # A lab robot per object (its own drawn errors); the ideal robot is every robot.
+    config = SimConfig(cache_dir=cache_dir, seed=seed, realism=realism, robot_seed=seed)
+    robot = SimRobot(config)
     try:
         result = scan_object(
             robot, robot.operator, name, kind=kind, seed=seed, config=ScanConfig(plan=plan)
@@ -203,6 +209,24 @@ def make_summary(runs: list[Row], objects: int) -> Row:
     return summary
 
 
+def _profile_runs(profile: str, objects: list[str], plans: list[str], seed: int) -> list[Row]:
+    """Every object, kind and plan scanned in one profile, a line printed per scan."""
+    runs: list[Row] = []
+    with tempfile.TemporaryDirectory(prefix="moc_scan_bench_") as tmp:
+        for i, name in enumerate(objects):
+            for kind in KINDS:
+                for plan in plans:
+                    row = _one(name, kind, plan, seed + i, tmp, Path(tmp) / "models", profile)
+                    runs.append({"profile": profile, **row})
+                    print(
+                        f"{profile:5s} {name:16s} {kind:8s} {plan:9s} robot "
+                        f"{row['robot_time_s']:8.1f} s (w/o calibration {row[WITHOUT_CAL]:7.1f}) "
+                        f"wall {row['wall_time_s']:6.1f} s  phases {row['phases_robot_s']}",
+                        flush=True,
+                    )
+    return runs
+
+
 def main(argv: list[str] | None = None) -> int:
     """Scan each object with each plan (basic, then minimal), print a line each, write JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -212,29 +236,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="one object only")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument(
-        "--realism", choices=REALISMS, default="ideal", help="the simulated world's profile"
+        "--realism",
+        choices=(*REALISMS, "both"),
+        default="both",
+        help="the simulated world's profile; both: lab (the headline) and ideal beside it",
     )
     args = parser.parse_args(argv)
     objects = args.objects.split(",")[: 1 if args.quick else None]
     plans = args.plans.split(",")
-    runs: list[Row] = []
-    with tempfile.TemporaryDirectory(prefix="moc_scan_bench_") as tmp:
-        for i, name in enumerate(objects):
-            for kind in KINDS:
-                for plan in plans:
-                    row = _one(
-                        name, kind, plan, args.seed + i, tmp, Path(tmp) / "models", args.realism
-                    )
-                    runs.append(row)
-                    print(
-                        f"{name:16s} {kind:8s} {plan:9s} robot {row['robot_time_s']:8.1f} s "
-                        f"(w/o calibration {row[WITHOUT_CAL]:7.1f}) wall "
-                        f"{row['wall_time_s']:6.1f} s  phases {row['phases_robot_s']}",
-                        flush=True,
-                    )
-    summary = {"profile": args.realism, **make_summary(runs, len(objects))}
+    profiles = ("lab", "ideal") if args.realism == "both" else (args.realism,)
+    by_profile = {p: _profile_runs(p, objects, plans, args.seed) for p in profiles}
+    headline = profiles[0]
+    runs = by_profile[headline]
+    summary = {"profile": headline, **make_summary(runs, len(objects))}
     report = {
         "summary": summary,
+        **{
+            f"{p}_ablation": {
+                "summary": {"profile": p, **make_summary(r, len(objects))},
+                "plan_comparison": plan_comparison(r),
+                "runs": r,
+            }
+            for p, r in by_profile.items()
+            if p != headline
+        },
         "plan_comparison": plan_comparison(runs),
         "phases_robot_s_median": {plan: phase_medians(runs, plan) for plan in plans},
         "time_model": asdict(TimeModel()),

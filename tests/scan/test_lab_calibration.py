@@ -94,3 +94,21 @@ def test_box_targets_have_a_size_and_others_do_not() -> None:
     assert box_size_of("box:40x45.5x60") == (0.04, 0.0455, 0.06)
     assert box_size_of("board:checker9x6_20mm") is None
     assert box_size_of("ycb:025_mug") is None
+
+
+def test_the_ir_finds_the_box_itself_when_the_cameras_guess_misses_it() -> None:
+    # Development robot 250's joint errors part its camera and IR by ~1.4 cm at the box's
+    # pose: the short lines around the camera's guess crossed the box's edge and missed it
+    # ("saw only the table"). One long line along each side finds it; the offset is good.
+    config = SimConfig(realism="lab", robot_seed=250, seed=250)
+    with SimRobot(config) as robot:
+        cal = calibrate(robot, robot_id=robot.identity, operator=robot.operator)
+        assert cal.camera is not None and cal.range_xy_offset_m is not None
+        errors = range_vs_camera_mm(
+            robot,
+            cal.camera,
+            xy_offset_m=cal.range_xy_offset_m,
+            range_offset_m=cal.range_offset_m,
+            table_z_m=cal.table_z_camera_m,
+        )
+        assert float(np.median(errors)) < 2.5

@@ -269,6 +269,25 @@ def _lines_across(
     return centres, tops, samples
 
 
+# The long IR lines that find the target when the camera's guess misses it.
+_SEARCH_LINE_M = 0.24
+
+
+def _found_by_ir(
+    robot: Robot,
+    config: CalibrationConfig,
+    rough: NDArray[np.float64],
+    yaw_rad: float,
+    lines: dict[str, float],
+) -> NDArray[np.float64]:
+    """The target's centre (x, y, rough z) from one long IR line along each of its sides."""
+    search = replace(config, range_xy_line_m=_SEARCH_LINE_M, range_xy_line_offsets_m=(0.0,))
+    centres, _, _ = _lines_across(robot, search, rough, yaw_rad=yaw_rad, **lines)
+    c, s = float(np.cos(yaw_rad)), float(np.sin(yaw_rad))
+    xy = centres[0][0] * np.array([c, s]) + centres[1][0] * np.array([-s, c])
+    return np.array([xy[0], xy[1], rough[2]])
+
+
 def measure_range_xy_offset(
     robot: Robot,
     operator: Operator,
@@ -305,14 +324,16 @@ def measure_range_xy_offset(
             rough_z,
         )
         yaw = float(np.arctan2(ahead[1] - rough[1], ahead[0] - rough[0]))
-        centres, tops, samples = _lines_across(
-            robot,
-            config,
-            rough,
-            table_z_camera_m=table_z_camera_m,
-            range_offset_m=range_offset_m,
-            yaw_rad=yaw,
-        )
+        lines = {"table_z_camera_m": table_z_camera_m, "range_offset_m": range_offset_m}
+        try:
+            centres, tops, samples = _lines_across(robot, config, rough, yaw_rad=yaw, **lines)
+        except ConfigError:
+            # The camera's guess was too far off for the short lines (a lab arm whose joint
+            # errors part camera and IR by a centimetre at this pose): the IR finds the box
+            # itself with one long line along each side through the guess, then the lines
+            # run again around what it found.
+            rough = _found_by_ir(robot, config, rough, yaw, lines)
+            centres, tops, samples = _lines_across(robot, config, rough, yaw_rad=yaw, **lines)
         top_z = float(np.median(np.concatenate(tops)))
         if size is not None:
             # The top's outline of known size, not the centroid of everything that changed.
