@@ -1,5 +1,9 @@
 """Simulator speed: wrist-camera render fps, physics steps/s with the arm and an object, IK/s.
 
+Render and physics are measured in both world profiles: the lab world (the headline: its
+camera remaps the lens, adds noise and gain) and the ideal one beside it (ideal_ablation);
+IK and the arm-only physics baseline do not depend on the profile.
+
 Targets: >= 10 fps at 640x400, >= 2000 physics steps/s, >= 50 IK solves/s.
 Prints a table and writes benchmarks/results/sim_speed.json.
 """
@@ -93,6 +97,16 @@ def ik_solves_per_s(seed: int, solves: int, repeats: int) -> float:
     return statistics.median(ik_runs)
 
 
+def _profile_speed(profile: str, args: argparse.Namespace) -> tuple[float, float]:
+    """(render fps, physics steps/s with the mug squeezed) in one world profile."""
+    config = SimConfig(seed=args.seed, image_width_px=640, image_height_px=400, realism=profile)
+    robot = SimRobot(config)
+    robot.workcell.add_object("ycb:025_mug", x_m=0.03, y_m=-0.03, yaw_rad=0.3)
+    robot.move_hand(crane_pose(0.03, -0.03, 0.30, 0.0))
+    fps = render_fps(robot, args.frames, args.repeats)
+    return fps, squeezing_steps_per_s(robot, args.steps, args.repeats)
+
+
 def main() -> None:
     """Run the three measurements and write the results file."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -104,18 +118,23 @@ def main() -> None:
     parser.add_argument("--out", default=str(results_path("sim_speed")))
     args = parser.parse_args()
 
-    robot = SimRobot(SimConfig(seed=args.seed, image_width_px=640, image_height_px=400))
-    robot.workcell.add_object("ycb:025_mug", x_m=0.03, y_m=-0.03, yaw_rad=0.3)
-    robot.move_hand(crane_pose(0.03, -0.03, 0.30, 0.0))
-    fps = render_fps(robot, args.frames, args.repeats)
-    physics_steps_per_s = squeezing_steps_per_s(robot, args.steps, args.repeats)
+    measured = {profile: _profile_speed(profile, args) for profile in ("lab", "ideal")}
     baseline = arm_only_steps_per_s(args.seed, args.steps, args.repeats)
     ik_rate = ik_solves_per_s(args.seed, args.solves, args.repeats)
+    fps, physics_steps_per_s = measured["lab"]
 
     summary = {
+        "profile": "lab",
         "render_fps_640x400": round(fps, 1),
         "physics_steps_per_s": round(physics_steps_per_s, 0),
         "ik_solves_per_s": round(ik_rate, 1),
+        # The lab camera's extra work (lens remap, noise, gain) against the ideal render.
+        "render_lab_vs_ideal": round(fps / measured["ideal"][0], 3),
+    }
+    ideal = {
+        "profile": "ideal",
+        "render_fps_640x400": round(measured["ideal"][0], 1),
+        "physics_steps_per_s": round(measured["ideal"][1], 0),
     }
     baseline_info = {
         "physics_steps_per_s_arm_only": round(baseline, 0),
@@ -128,6 +147,7 @@ def main() -> None:
         (
             (key, value, TARGETS[key], f"  {'yes' if value >= TARGETS[key] else 'NO'}")
             for key, value in summary.items()
+            if key in TARGETS
         ),
         sep="",
     )
@@ -135,8 +155,13 @@ def main() -> None:
         f"baseline: arm-only physics {baseline_info['physics_steps_per_s_arm_only']:.0f} steps/s; "
         f"with the mug {baseline_info['physics_ratio_with_mug_vs_arm_only']:.2f}x of that"
     )
+    print(
+        f"ideal world (ablation): render {ideal['render_fps_640x400']} fps, physics "
+        f"{ideal['physics_steps_per_s']:.0f} steps/s; lab render {summary['render_lab_vs_ideal']}x"
+    )
     result = {
         "summary": summary,
+        "ideal_ablation": ideal,
         "targets": TARGETS,
         "baseline": baseline_info,
         "seed": args.seed,
