@@ -406,15 +406,3 @@ def test_pieces_side_by_side_are_one_box_and_far_apart_are_not() -> None:
     assert merged_if_one_cluster([top, bottom, far], gap_px=30.0) is None
     assert merged_if_one_cluster([top, bottom], gap_px=5.0) is None
     assert merged_if_one_cluster([], gap_px=30.0) is None
-
-
-def test_boxes_group_into_chains_of_neighbours() -> None:
-    from moc.model import BoundingBox
-    from moc.perception.proposals import merged_clusters, union_box
-
-    mug = BoundingBox(x_px=100, y_px=100, width_px=60, height_px=60)
-    shadow = BoundingBox(x_px=165, y_px=120, width_px=30, height_px=40)  # 5 px right of it
-    fork = BoundingBox(x_px=300, y_px=100, width_px=20, height_px=120)  # 105 px away
-    assert merged_clusters([mug, fork, shadow], gap_px=12.0) == [[0, 2], [1]]
-    assert union_box([mug, shadow]) == BoundingBox(x_px=100, y_px=100, width_px=95, height_px=60)
-    assert merged_clusters([mug, fork, shadow], gap_px=200.0) == [[0, 1, 2]]

@@ -33,9 +33,9 @@ from moc.model import ObjectModel
 from moc.robot import DEFAULT_BACKEND, Station, TruthReader, open_station
 from moc.scan.basic import scan_object
 from moc.scan.data import ScanConfig
-from moc.tasks.scene import BareTable, Detection, survey_bare_table
+from moc.tasks.scene import Detection
 from moc.tasks.setting_one import Handled
-from moc.tasks.setting_run import SettingRun, set_table, setting_views
+from moc.tasks.setting_run import SettingRun, set_table
 from moc.tasks.table_setting import (
     PLACE_SETTING,
     SCAN_YAW_RAD,
@@ -225,27 +225,6 @@ def _untouched(goals: Sequence[SettingGoal], start: Truth) -> int:
     )
 
 
-def _truth_of(station: Station, robot: str) -> TruthReader:
-    """The station's truth reader; ConfigError when the backend has none."""
-    if station.truth is None:
-        raise ConfigError(
-            f"the table setting is scored from the truth; robot backend {robot!r} has "
-            "no truth reader (choose a simulated backend)"
-        )
-    return station.truth
-
-
-def _survey_and_scatter(
-    station: Station, truth: TruthReader, goals: Sequence[SettingGoal], rng: np.random.Generator
-) -> tuple[BareTable, Truth, float]:
-    """The robot looks at the setting area empty, then the operator scatters the objects:
-    (the bare table, where they landed, the survey's robot time, which is the set phase's)."""
-    t0 = station.robot.clock.now_s
-    bare = survey_bare_table(station.robot, setting_views(SETTING_AREA))
-    survey_s = station.robot.clock.now_s - t0
-    return bare, _scatter(station, truth, goals, rng), survey_s
-
-
 def table_setting_job(
     *,
     seed: int = 0,
@@ -266,15 +245,20 @@ def table_setting_job(
     wall0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     with open_station(robot, seed=seed, **dict(robot_options or {})) as station:
-        truth = _truth_of(station, robot)
+        truth = station.truth
+        if truth is None:
+            raise ConfigError(
+                f"the table setting is scored from the truth; robot backend {robot!r} has "
+                "no truth reader (choose a simulated backend)"
+            )
         bot, operator = station.robot, station.operator
         scans, scan_rows = _scan_all(
             station, goals, seed=seed, scan_kind=scan_kind, progress=progress
         )
         scan_robot_s, scan_human_s = bot.clock.now_s, operator.clock.now_s
 
-        bare, start, survey_s = _survey_and_scatter(station, truth, goals, rng)
-        set_r0, set_h0 = bot.clock.now_s - survey_s, operator.clock.now_s
+        start = _scatter(station, truth, goals, rng)
+        set_r0, set_h0 = bot.clock.now_s, operator.clock.now_s
 
         # For the report: every sighting with the role the robot gave it and where the
         # objects truly were when it was made.
@@ -284,14 +268,7 @@ def table_setting_job(
             sightings.append((label, det, {g.role: true_pose(truth, g.object_name) for g in goals}))
 
         run = set_table(
-            bot,
-            operator,
-            scans,
-            goals,
-            area=SETTING_AREA,
-            on_sighting=seen,
-            progress=progress,
-            bare=bare,
+            bot, operator, scans, goals, area=SETTING_AREA, on_sighting=seen, progress=progress
         )
         set_robot_s = bot.clock.now_s - set_r0
         set_human_s = operator.clock.now_s - set_h0

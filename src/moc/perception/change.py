@@ -31,9 +31,8 @@ _MAX_RESIDUAL_PX = 6.0
 # narrower than MIN_SIDE_PX (a shadow's fringe, a sliver the detector cannot describe).
 MIN_AREA_PX = 150
 MIN_SIDE_PX = 16
-# A region this close to the edge of what was compared reaches it: the blur (3 sigma) and
-# the opening keep a changed region a few pixels short of the image border it runs into.
-_TOUCH_PX = 8
+# A region this close to the edge of what was compared reaches it (the opening's reach).
+_TOUCH_PX = 3
 
 
 def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float64]:

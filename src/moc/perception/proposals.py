@@ -60,11 +60,9 @@ __all__ = [
     "border_sides",
     "calibrate_reference_level",
     "cell_energy",
-    "merged_clusters",
     "merged_if_one_cluster",
     "propose_objects",
     "single_object",
-    "union_box",
 ]
 
 # Calibrated on moc's simulated tables (see the module docstring); units: energy per cell,
@@ -385,26 +383,6 @@ def _box_gap_px(a: BoundingBox, b: BoundingBox) -> float:
     return math.hypot(dx, dy)
 
 
-def merged_clusters(boxes: Sequence[BoundingBox], gap_px: float) -> list[list[int]]:
-    """Indices of boxes grouped into chains of neighbours (each within gap_px of another
-    of its group), groups in the order of their first box."""
-    groups: list[list[int]] = []
-    for i, box in enumerate(boxes):
-        near = [g for g in groups if any(_box_gap_px(boxes[j], box) <= gap_px for j in g)]
-        merged = [i] + [j for g in near for j in g]
-        groups = [g for g in groups if g not in near] + [sorted(merged)]
-    return sorted(groups, key=lambda g: g[0])
-
-
-def union_box(boxes: Sequence[BoundingBox]) -> BoundingBox:
-    """The smallest box holding every box."""
-    x0 = min(b.x_px for b in boxes)
-    y0 = min(b.y_px for b in boxes)
-    x1 = max(b.x_px + b.width_px for b in boxes)
-    y1 = max(b.y_px + b.height_px for b in boxes)
-    return BoundingBox(x_px=x0, y_px=y0, width_px=x1 - x0, height_px=y1 - y0)
-
-
 def merged_if_one_cluster(boxes: Sequence[BoundingBox], gap_px: float) -> BoundingBox | None:
     """The union of boxes when each is within gap_px of another (one chain of neighbours),
     else None.
@@ -414,8 +392,18 @@ def merged_if_one_cluster(boxes: Sequence[BoundingBox], gap_px: float) -> Boundi
     """
     if not boxes:
         return None
-    groups = merged_clusters(boxes, gap_px)
-    return union_box(boxes) if len(groups) == 1 else None
+    joined, rest = [boxes[0]], list(boxes[1:])
+    while rest:
+        near = [b for b in rest if any(_box_gap_px(a, b) <= gap_px for a in joined)]
+        if not near:
+            return None
+        joined += near
+        rest = [b for b in rest if b not in near]
+    x0 = min(b.x_px for b in joined)
+    y0 = min(b.y_px for b in joined)
+    x1 = max(b.x_px + b.width_px for b in joined)
+    y1 = max(b.y_px + b.height_px for b in joined)
+    return BoundingBox(x_px=x0, y_px=y0, width_px=x1 - x0, height_px=y1 - y0)
 
 
 def border_sides(

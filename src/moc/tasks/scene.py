@@ -15,13 +15,7 @@ from moc.perception.change import appeared_regions, changed_mask
 from moc.perception.detector import Detector, Match
 from moc.perception.detector_config import PART_NAMES
 from moc.perception.metric_shape import table_metres_per_px
-from moc.perception.proposals import (
-    border_sides,
-    calibrate_reference_level,
-    merged_clusters,
-    propose_objects,
-    union_box,
-)
+from moc.perception.proposals import border_sides, calibrate_reference_level, propose_objects
 from moc.perception.registration import pixel_ray_table
 from moc.robot import Robot
 from moc.tasks.heights import camera_above_hand_m
@@ -30,9 +24,6 @@ from moc.types import Image
 # Detection views at the basic scan's crop height, so objects appear at the scale the
 # detector was trained on.
 DETECT_CAMERA_HEIGHT_M = 0.40
-# Changed regions this close on the table are one object (and its shadow); the operator
-# leaves objects farther apart.
-_PIECES_GAP_M = 0.012
 # Two detections closer than this on the table are the same object seen twice.
 _SAME_OBJECT_M = 0.04
 # ... and so are two whose table footprints overlap this much (intersection over union):
@@ -194,16 +185,7 @@ def _boxes(
     since the bare view from the same place when there is one, else edge proposals."""
     if bare is not None:
         change = changed_mask(bare.rgb, image.rgb, valid_mask=image.valid_mask)
-        regions = appeared_regions(change)
-        # An object's shadow or a part its colour hides from the change comes out as a
-        # region of its own right beside it: one object. Objects lie farther apart.
-        boxes = [box for box, _ in regions]
-        m_per_px = float(image.table_T_camera.position_m[2]) / image.intrinsics.fx_px
-        gap_px = _PIECES_GAP_M / m_per_px
-        return [
-            (union_box([boxes[i] for i in group]), any(regions[i][1] for i in group))
-            for group in merged_clusters(boxes, gap_px)
-        ]
+        return [(box, bool(sides)) for box, sides in appeared_regions(change)]
     boxes = propose_objects(image.rgb, reference_level=reference_level, valid_mask=image.valid_mask)
     return [(box, bool(border_sides(box, image.rgb.shape[:2]))) for box in boxes]
 
