@@ -54,6 +54,14 @@ class Change:
     compared: BoundingBox  # the part of the view the slid bare view covers (less its fringe)
 
 
+def _covered(
+    shape: tuple[int, int], shift_px: tuple[float, float], valid_mask: NDArray[np.bool_] | None
+) -> NDArray[np.bool_]:
+    """(H, W) True where the bare view slid by shift_px covers the view and it is valid."""
+    covered = np.asarray(_slid(np.full(shape, 255, np.uint8), shift_px) == 255)
+    return covered & valid_mask if valid_mask is not None else covered
+
+
 def changed_mask(
     bare_rgb: NDArray[np.uint8],
     seen_rgb: NDArray[np.uint8],
@@ -68,9 +76,7 @@ def changed_mask(
     robot's fingers), never count as changed.
     """
     h, w = seen_rgb.shape[:2]
-    covered = _slid(np.full((h, w), 255, np.uint8), shift_px) == 255
-    if valid_mask is not None:
-        covered &= valid_mask
+    covered = _covered((h, w), shift_px, valid_mask)
     slid = _slid(bare_rgb, shift_px)
     a, b = _grey(slid), _grey(seen_rgb)
     fill = float(b[covered].mean()) if covered.any() else 0.0
@@ -80,9 +86,7 @@ def changed_mask(
     if np.hypot(du, dv) <= _MAX_RESIDUAL_PX:
         total = (shift_px[0] + du, shift_px[1] + dv)
         slid = _slid(bare_rgb, total)
-        covered = _slid(np.full((h, w), 255, np.uint8), total) == 255
-        if valid_mask is not None:
-            covered &= valid_mask
+        covered = _covered((h, w), total, valid_mask)
     blur = (0, 0)
     before = cv2.GaussianBlur(slid.astype(np.float32), blur, _BLUR_SIGMA_PX)
     after = cv2.GaussianBlur(seen_rgb.astype(np.float32), blur, _BLUR_SIGMA_PX)

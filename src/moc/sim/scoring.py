@@ -81,37 +81,21 @@ def gripper_vs_camera_mm(robot: SimRobot, cal: CameraCalibration) -> NDArray[np.
 
     The arm is taken without its per-move rest error (repeatability is not calibration).
     """
-    wrist = robot.wrist_truth
-    true_k, true_d = wrist.intrinsics.matrix(), np.asarray(wrist.errors.distortion)
-
-    def true_hand(believed: Pose) -> Pose:
-        return _true_hand(robot, believed)
-
     errors = []
     for dx in _POINT_OFFSETS_M:
         for dy in _POINT_OFFSETS_M:
             point = np.array([0.03 + dx, -0.03 + dy, 0.02])
             for height, yaw in _VIEWS:
-                believed = _camera_centred(
+                asked = _camera_centred(
                     point[0] + 0.02, point[1] - 0.01, height, yaw, cal.hand_T_camera
                 )
-                believed = _believed(robot, believed)
-                camera = true_hand(believed) @ wrist.hand_T_camera
-                seen = camera.inverse().transform_point(point).reshape(1, 3)
-                pixel, _ = cv2.projectPoints(seen, np.zeros(3), np.zeros(3), true_k, true_d)
-                ray = cv2.undistortPoints(
-                    pixel.reshape(1, 1, 2), cal.intrinsics.matrix(), np.asarray(cal.distortion)
-                ).ravel()
-                believed_camera = believed @ cal.hand_T_camera
-                origin = believed_camera.position_m
-                direction = believed_camera.rotation @ np.array([ray[0], ray[1], 1.0])
-                direction /= np.linalg.norm(direction)
+                origin, direction = _calibrated_ray(robot, cal, _believed(robot, asked), point)
                 # The believed point whose gripper pose lands on the real point, on the ray.
                 target = point.copy()
                 for _ in range(3):
                     on_ray = origin + float(np.dot(target - origin, direction)) * direction
                     x_m, y_m, z_m = (float(v) for v in on_ray)
-                    reached = true_hand(crane_pose(x_m, y_m, z_m, 0.0)).position_m
+                    reached = _true_hand(robot, crane_pose(x_m, y_m, z_m, 0.0)).position_m
                     target = point - (reached - on_ray)
                 errors.append(1000.0 * np.linalg.norm(np.cross(target - origin, direction)))
     return np.asarray(errors)
@@ -133,9 +117,18 @@ def _camera_sees_m(
     robot: SimRobot, cal: CameraCalibration, point_m: NDArray[np.float64], table_z_m: float
 ) -> NDArray[np.float64]:
     """Where the calibrated camera, 0.3 m over point_m, says the table point is (believed)."""
-    wrist = robot.wrist_truth
     asked = _camera_centred(point_m[0] + 0.02, point_m[1] - 0.01, 0.30, 0.0, cal.hand_T_camera)
-    believed = _believed(robot, asked)
+    origin, direction = _calibrated_ray(robot, cal, _believed(robot, asked), point_m)
+    return np.asarray(origin + (table_z_m - origin[2]) / direction[2] * direction)
+
+
+def _calibrated_ray(
+    robot: SimRobot, cal: CameraCalibration, believed: Pose, point_m: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(origin, unit direction) in the believed frame of the ray on which the calibrated
+    camera, with the hand believed at believed, sees the true point_m (the true camera's
+    pixel, undistorted with the calibrated lens)."""
+    wrist = robot.wrist_truth
     camera = _true_hand(robot, believed) @ wrist.hand_T_camera
     seen = camera.inverse().transform_point(point_m).reshape(1, 3)
     true_k, true_d = wrist.intrinsics.matrix(), np.asarray(wrist.errors.distortion)
@@ -145,8 +138,7 @@ def _camera_sees_m(
     ).ravel()
     believed_camera = believed @ cal.hand_T_camera
     direction = believed_camera.rotation @ np.array([ray[0], ray[1], 1.0])
-    origin = believed_camera.position_m
-    return np.asarray(origin + (table_z_m - origin[2]) / direction[2] * direction)
+    return believed_camera.position_m, direction / np.linalg.norm(direction)
 
 
 def range_vs_camera_mm(
