@@ -10,14 +10,15 @@ import pytest
 from numpy.typing import NDArray
 
 from moc.errors import ConfigError, NoGraspError
-from moc.model import DepthData
+from moc.model import DepthData, GraspProposal
 from moc.perception.grasps import (
     finger_clearance_m,
     finger_offset_cells,
     fitting_proposals,
 )
 from moc.perception.heightmap import accumulate_heightmap
-from moc.tasks.pick import PickConfig, fit_fingers
+from moc.tasks.fingers import fit_fingers
+from moc.tasks.pick import PickConfig
 from moc.types import Fingers
 
 CENTRE_XY_M = (0.4, -0.1)
@@ -116,20 +117,34 @@ def test_range_noise_on_an_empty_table_is_not_something_to_grasp() -> None:
     assert fitting_proposals(depth, NARROW, grasp_depth_m=0.025) == []
 
 
-def test_fit_fingers_orders_settings_narrowest_first_and_names_them_when_none_fits() -> None:
-    box_depth = raster_depth(box(0.03, 0.06, 0.05), noise_m=0.005)
-    fitted = fit_fingers(box_depth, {"wide": WIDE, "narrow": NARROW})
-    assert next(name for name, _ in fitted) == "narrow"
+def test_fit_fingers_puts_first_the_setting_whose_grasp_holds() -> None:
+    # A 3 cm cube stops fingers closing to 4.3 cm short of nothing: only the narrow ones hold.
+    cube = raster_depth(box(0.03, 0.03, 0.05), noise_m=0.005)
+    assert next(name for name, _ in fit_fingers(cube, {"wide": WIDE, "narrow": NARROW})) == (
+        "narrow"
+    )
+    # The same fingers take a 3 x 6 cm box along its 6 cm side, through its middle.
+    ((_, along),) = fit_fingers(raster_depth(box(0.03, 0.06, 0.05), noise_m=0.005), {"w": WIDE})
+    assert along[0].theta_rad == pytest.approx(math.pi / 2)
+    assert math.hypot(along[0].x_m - CENTRE_XY_M[0], along[0].y_m - CENTRE_XY_M[1]) <= 0.011
     can_depth = raster_depth(disc(0.033, 0.10), noise_m=0.005)
     assert [name for name, _ in fit_fingers(can_depth, {"wide": WIDE, "narrow": NARROW})] == [
         "wide"
     ]
-    # Within a setting, the grasps with room beside the fingers come first.
+    # Within a setting, the grasps with room beside the fingers come first, and of those the
+    # one through the can's axis, not the rim the filter scores highest.
     ((_, grasps),) = fit_fingers(can_depth, {"wide": WIDE})
     roomy = fitting_proposals(
         can_depth, WIDE, grasp_depth_m=0.025, margin_m=PickConfig().comfort_margin_m
     )
-    assert roomy and grasps[: len(roomy)] == roomy and len(grasps) > len(roomy)
+
+    def where(gs: list[GraspProposal]) -> list[tuple[float, float, float]]:
+        return sorted((g.x_m, g.y_m, g.theta_rad) for g in gs)
+
+    assert roomy and where(grasps[: len(roomy)]) == where(roomy) and len(grasps) > len(roomy)
+    assert math.hypot(grasps[0].x_m - CENTRE_XY_M[0], grasps[0].y_m - CENTRE_XY_M[1]) <= 0.006
+    rim = max(roomy, key=lambda g: g.score)
+    assert math.hypot(rim.x_m - CENTRE_XY_M[0], rim.y_m - CENTRE_XY_M[1]) > 0.015
     slab = raster_depth(box(0.3, 0.3, 0.05), noise_m=0.005)  # wider than the scanned map
     with pytest.raises(NoGraspError, match=r"narrow \(opens 4\.9 cm\).*wide \(opens 8\.7 cm\)"):
         fit_fingers(slab, {"narrow": NARROW, "wide": WIDE})

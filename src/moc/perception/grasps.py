@@ -41,6 +41,7 @@ __all__ = [
     "GRASP_ANGLES_RAD",
     "GraspConfig",
     "ObjectFrame",
+    "filled_grid",
     "finger_clearance_m",
     "finger_offset_cells",
     "fitting_proposals",
@@ -114,7 +115,7 @@ def grasp_filters(config: GraspConfig | None = None) -> NDArray[np.float32]:
     return filters
 
 
-def _filled(heightmap_m: NDArray[np.floating]) -> NDArray[np.float32]:
+def filled_grid(heightmap_m: NDArray[np.floating]) -> NDArray[np.float32]:
     """NaN cells (no reading) replaced by the mean of their valid 3×3 neighbours, else 0.
 
     A cell without a reading is far more often a missed reading next to its neighbours than
@@ -215,7 +216,7 @@ def grasp_scores(
     Higher = more object under the grasp point and less where the fingers go.
     """
     grid, _, _ = _grid(heightmap)
-    filled = _filled(grid)
+    filled = filled_grid(grid)
     filters = grasp_filters(config)
     return np.stack(
         [cv2.filter2D(filled, cv2.CV_32F, f, borderType=cv2.BORDER_REPLICATE) for f in filters]

@@ -3,11 +3,139 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Mapping
 
-from moc.errors import ConfigError
-from moc.model import GraspData, ObjectModel
+import numpy as np
+
+from moc.errors import ConfigError, NoGraspError
+from moc.model import DepthData, GraspData, GraspProposal, ObjectModel
+from moc.perception.grasp_quality import grasp_quality
+from moc.perception.grasps import (
+    finger_clearance_m,
+    fitting_proposals,
+    object_frame,
+    top_height_m,
+)
 from moc.robot import Operator, Robot
-from moc.tasks.pick import PickConfig, fit_fingers
+from moc.tasks.pick import PickConfig
+from moc.types import Fingers
+
+_GraspKey = tuple[bool, bool, int]
+
+
+def _grasp_key(
+    depth: DepthData,
+    grasp: GraspProposal,
+    fingers: Fingers,
+    *,
+    roomy: bool,
+    centroid_xy_m: tuple[float, float] | None,
+    config: PickConfig,
+) -> _GraspKey:
+    """How a grasp ranks among the fitting ones (lower first): roomy before tight, holding
+    (contacts in the friction cone, a chord wider than the closed fingers) before not, a
+    shorter lever arm (in lever_arm_step_m steps). Without a centroid (an object the map
+    does not resolve) only the room counts."""
+    if centroid_xy_m is None:
+        return (not roomy, False, 0)
+    top = top_height_m(
+        depth, grasp, half_span_m=fingers.inner_half_span_m, half_width_m=config.top_half_width_m
+    )
+    tips_z = config.min_grasp_z_m if top is None else top - config.grasp_depth_m
+    quality = grasp_quality(
+        depth,
+        grasp,
+        fingers,
+        fingertip_z_m=max(config.min_grasp_z_m, tips_z),
+        centroid_xy_m=centroid_xy_m,
+    )
+    return (
+        not roomy,
+        not quality.holds(fingers, friction=config.grasp_friction, min_grip_m=config.min_grip_m),
+        math.floor(quality.lever_arm_m / config.lever_arm_step_m),
+    )
+
+
+def _ranked(
+    depth: DepthData,
+    fingers: Fingers,
+    proposals: list[GraspProposal],
+    centroid_xy_m: tuple[float, float] | None,
+    cfg: PickConfig,
+) -> list[tuple[_GraspKey, GraspProposal]]:
+    """The fitting proposals of one finger setting with their keys, best first (stable:
+    equal keys keep the filter's score order)."""
+    keyed: list[tuple[_GraspKey, GraspProposal]] = []
+    for grasp in proposals:
+        # A wider margin only grows the fingers' footprints: the roomy grasps are those of
+        # the fitting ones that still clear the object with it.
+        clearance = finger_clearance_m(
+            depth,
+            grasp,
+            fingers,
+            grasp_depth_m=cfg.grasp_depth_m,
+            min_grasp_z_m=cfg.min_grasp_z_m,
+            margin_m=cfg.comfort_margin_m,
+        )
+        roomy = clearance is not None and clearance >= cfg.min_finger_clearance_m
+        keyed.append(
+            (
+                _grasp_key(
+                    depth, grasp, fingers, roomy=roomy, centroid_xy_m=centroid_xy_m, config=cfg
+                ),
+                grasp,
+            )
+        )
+    return sorted(keyed, key=lambda k: k[0])
+
+
+def fit_fingers(
+    depth: DepthData, options: Mapping[str, Fingers], *, config: PickConfig | None = None
+) -> list[tuple[str, list[GraspProposal]]]:
+    """The finger settings that fit around the object, best first, each with its grasps
+    whose open fingers reach down beside the object (fitting_proposals), best first.
+
+    A grasp ranks by: whether it fits with comfort_margin_m of room beside each finger
+    (localization is good to a few millimetres); whether it holds: its contacts lie in the
+    friction cone and its chord is wider than the closed fingers (moc.perception.grasp_quality:
+    the filter's best score is often a can's rim or a box's corner, which squeeze out of the
+    fingers); its lever arm about the object's
+    centroid (objects taller than the grasp's depth, see below); then the filter's
+    score. A setting ranks by its best grasp, then the
+    narrowest-closing first, because thin parts (a handle, a rim) need fingers that close
+    far. Settings with no fitting grasp are left out; NoGraspError naming every option when
+    none fits.
+    """
+    cfg = config or PickConfig()
+    if not options:
+        raise ConfigError("fit_fingers needs at least one finger setting")
+    frame = object_frame(depth)
+    # A flat object (a fork, a plate) is grasped at min_grasp_z_m, where its section is a
+    # cell or two of the map, noise included: contacts and chords read there would be the
+    # interpolation's, so the filter's order stands. Taller objects are taken grasp_depth_m
+    # below their top, through their body.
+    top_m = float(np.nanmax(depth.heightmap_m)) if np.isfinite(depth.heightmap_m).any() else 0.0
+    resolved = top_m >= cfg.grasp_depth_m + cfg.min_grasp_z_m + cfg.min_body_m
+    centroid = frame.centre_xy_m if resolved else None
+    fitted: list[tuple[_GraspKey, float, str, list[GraspProposal]]] = []
+    for name, fingers in options.items():
+        proposals = fitting_proposals(
+            depth,
+            fingers,
+            grasp_depth_m=cfg.grasp_depth_m,
+            min_grasp_z_m=cfg.min_grasp_z_m,
+            min_clearance_m=cfg.min_finger_clearance_m,
+            margin_m=cfg.finger_margin_m,
+        )
+        if not proposals:
+            continue
+        ranked = _ranked(depth, fingers, proposals, centroid, cfg)
+        fitted.append((ranked[0][0], fingers.closed_gap_m, name, [g for _, g in ranked]))
+    if not fitted:
+        widths = ", ".join(f"{n} (opens {f.open_gap_m * 100:.1f} cm)" for n, f in options.items())
+        raise NoGraspError(f"no finger setting fits around the object: tried {widths}")
+    return [(name, grasps) for _, _, name, grasps in sorted(fitted, key=lambda f: f[:2])]
 
 
 def fit_grasps(robot: Robot, model: ObjectModel) -> ObjectModel:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -28,17 +28,11 @@ from moc.errors import (
     CollisionError,
     ConfigError,
     LocalizationError,
-    NoGraspError,
     UnreachableError,
 )
 from moc.geometry import Pose, crane_pose, crane_yaw, wrap_angle
-from moc.model import DepthData, GraspProposal, ObjectModel
-from moc.perception.grasps import (
-    finger_clearance_m,
-    fitting_proposals,
-    object_frame,
-    top_height_m,
-)
+from moc.model import GraspProposal, ObjectModel
+from moc.perception.grasps import object_frame, top_height_m
 from moc.perception.registration import registered_frame
 from moc.robot import Robot
 from moc.tasks.servo import ServoResult, servo_to_object
@@ -79,6 +73,16 @@ class PickConfig:
     min_finger_clearance_m: float = -0.003
     finger_margin_m: float = 0.003
     comfort_margin_m: float = 0.005
+    # Grasps whose contacts lie in the friction cone of this coefficient, on a chord at least
+    # min_grip_m wider than the closed fingers, come first, those whose line passes nearer
+    # the object's centroid (in lever_arm_step_m steps) before others
+    # (moc.perception.grasp_quality); rubber pads on cardboard or tin hold at ~0.5.
+    grasp_friction: float = 0.5
+    min_grip_m: float = 0.01  # a cell of the height map: chords read off it blur by that
+    # Objects whose top is under grasp_depth_m + min_grasp_z_m + min_body_m keep the
+    # filter's order (fit_fingers: flat objects).
+    min_body_m: float = 0.005
+    lever_arm_step_m: float = 0.01
     # Look with the camera from where the servo last saw the object, before the grasp and
     # after a lift the fingers say holds: if under look_back_min_change of the view changed,
     # the object still stands there, the fingers hold something else and the pick is "missed".
@@ -104,6 +108,10 @@ class PickConfig:
                 raise ConfigError(f"PickConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.min_grasp_z_m >= 0.0:
             raise ConfigError(f"PickConfig.min_grasp_z_m must be >= 0, got {self.min_grasp_z_m}")
+        if not (self.grasp_friction > 0.0 and self.lever_arm_step_m > 0.0 and self.min_grip_m >= 0):
+            raise ConfigError(
+                "PickConfig.grasp_friction and lever_arm_step_m must be > 0, min_grip_m >= 0"
+            )
         if not self.jam_tolerance_m > 0.0 or not self.shake_m >= 0.0:
             raise ConfigError("PickConfig.jam_tolerance_m must be > 0 and shake_m >= 0")
         if not 0.0 <= self.look_back_min_change < 1.0:
@@ -320,56 +328,6 @@ def axis_grasp(model: ObjectModel) -> GraspProposal:
         prior_successes=1.0,
         prior_failures=0.0,
     )
-
-
-def fit_fingers(
-    depth: DepthData, options: Mapping[str, Fingers], *, config: PickConfig | None = None
-) -> list[tuple[str, list[GraspProposal]]]:
-    """The finger settings that fit around the object, best first, each with its grasps
-    whose open fingers reach down beside the object (fitting_proposals).
-
-    A setting whose grasps still fit with comfort_margin_m of room beside each finger comes
-    before one that fits only tightly (localization is good to a few millimetres); among
-    those, the narrowest-closing first, because thin parts (a handle, a rim) need fingers
-    that close far. Within a setting the comfortable grasps come first, each part in score
-    order. Settings with no fitting grasp are left out; NoGraspError naming every option
-    when none fits.
-    """
-    cfg = config or PickConfig()
-    if not options:
-        raise ConfigError("fit_fingers needs at least one finger setting")
-    fitted: list[tuple[bool, float, str, list[GraspProposal]]] = []
-    for name, fingers in options.items():
-        proposals = fitting_proposals(
-            depth,
-            fingers,
-            grasp_depth_m=cfg.grasp_depth_m,
-            min_grasp_z_m=cfg.min_grasp_z_m,
-            min_clearance_m=cfg.min_finger_clearance_m,
-            margin_m=cfg.finger_margin_m,
-        )
-        if not proposals:
-            continue
-        # A wider margin only grows the fingers' footprints: the roomy grasps are those of
-        # the fitting ones that still clear the object with it.
-        roomy: list[GraspProposal] = []
-        tight: list[GraspProposal] = []
-        for grasp in proposals:
-            clearance = finger_clearance_m(
-                depth,
-                grasp,
-                fingers,
-                grasp_depth_m=cfg.grasp_depth_m,
-                min_grasp_z_m=cfg.min_grasp_z_m,
-                margin_m=cfg.comfort_margin_m,
-            )
-            fits = clearance is not None and clearance >= cfg.min_finger_clearance_m
-            (roomy if fits else tight).append(grasp)
-        fitted.append((not roomy, fingers.closed_gap_m, name, roomy + tight))
-    if not fitted:
-        widths = ", ".join(f"{n} (opens {f.open_gap_m * 100:.1f} cm)" for n, f in options.items())
-        raise NoGraspError(f"no finger setting fits around the object: tried {widths}")
-    return [(name, grasps) for _, _, name, grasps in sorted(fitted, key=lambda f: f[:2])]
 
 
 def pick(
