@@ -14,6 +14,7 @@ from .scoring import errors, yaw_modulo_deg
 
 ABLATIONS: dict[str, RegistrationConfig] = {
     "ours": RegistrationConfig(),
+    "gray": RegistrationConfig(channels="gray"),  # the default before the shading mode
     "no_tie_break": RegistrationConfig(tie_margin=0.0),
     "tie_wedge_0.03": RegistrationConfig(tie_criterion="wedge", tie_margin=0.03),
     "tie_colour": RegistrationConfig(tie_criterion="colour"),

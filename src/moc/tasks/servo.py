@@ -31,6 +31,7 @@ from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     Registration,
+    SearchPrior,
     centre_on_symmetry,
     confirm_symmetry,
     make_registration_crop,
@@ -183,6 +184,7 @@ def servo_to_object(
     localizer: Localizer | None = None,
     first_min_score: float = 0.25,
     max_start_offset_m: float = 0.08,
+    track_radius_m: float = 0.03,
 ) -> ServoResult:
     """Servo the camera onto a registered object starting near start_xy_m.
 
@@ -192,9 +194,9 @@ def servo_to_object(
     image, so the loop works on any Robot; if that view finds the object only weakly or not
     at all, a second look puts the camera itself over start_xy_m (see _first_fix). A first
     fix farther than max_start_offset_m from start_xy_m (where the object was detected) is
-    not believed: it is a false match elsewhere, and following it would fly the hand away.
-    LocalizationError if the object is not seen (or only that far away), UnreachableError if
-    a view cannot be reached. With a symmetric template the yaw is modulo its symmetry.
+    not believed: it is a false match elsewhere, and following it would fly the hand away;
+    later views search within track_radius_m of the last estimate. LocalizationError: not
+    seen (or too far off); UnreachableError: a view out of reach. Yaw is modulo symmetry.
     """
     _check_servo(max_iterations, tolerance_m, tolerance_rad, max_start_offset_m)
     loc = localizer or Localizer()
@@ -221,7 +223,7 @@ def servo_to_object(
     hand = robot.hand_pose()
     for iterations in range(1, max_iterations + 1):
         if iterations > 1:
-            reg = loc.locate(image, chosen, table_z_m=table_z_m)
+            reg = _tracked(loc, image, chosen, table_z_m, estimates[-1], track_radius_m)
         step = _step(reg, image, table_z_m, gain, previous)
         gain, new_xy, new_theta = step.gain, step.xy_m, step.theta_rad
         step_m, step_rad = step.step_m, step.step_rad
@@ -248,6 +250,26 @@ def servo_to_object(
         table_T_hand=hand,
         symmetry_order=template.rotational_symmetry,
     )
+
+
+def _tracked(
+    loc: Localizer,
+    image: Image,
+    chosen: Sequence[RegistrationCrop],
+    table_z_m: float,
+    last: Pose,
+    radius_m: float,
+) -> Registration:
+    """The object in a view taken over the last estimate, searched only near it.
+
+    A match farther off is what moves with the camera (the arm's shadow). The turn stays
+    free: the first, off-centre view may have taken a near-symmetric object's other turn,
+    which the centred views' tie-breaks put right.
+    """
+    prior = SearchPrior(
+        xy_m=(float(last.position_m[0]), float(last.position_m[1])), radius_m=radius_m
+    )
+    return loc.locate(image, chosen, table_z_m=table_z_m, prior=prior)
 
 
 @dataclass(frozen=True, kw_only=True)

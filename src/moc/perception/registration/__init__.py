@@ -23,6 +23,7 @@ from moc.perception.registration.frames import (
     registered_frame,
 )
 from moc.perception.registration.localizer import Localizer, Registration
+from moc.perception.registration.prior import SearchPrior
 from moc.perception.registration.symmetry import (
     SymmetryConfig,
     SymmetryEstimate,
@@ -46,6 +47,7 @@ __all__ = [
     "Localizer",
     "Registration",
     "RegistrationConfig",
+    "SearchPrior",
     "SymmetryConfig",
     "SymmetryEstimate",
     "centre_on_symmetry",

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from moc.errors import ConfigError
 from moc.perception.registration.frames import check_positive
 
-CHANNEL_MODES: tuple[str, ...] = ("gray", "rgb")
+CHANNEL_MODES: tuple[str, ...] = ("gray", "rgb", "shading")
 # "coarse_to_fine": all rotations at half resolution, the best few refined at full
 # resolution; "exhaustive": every rotation × scale over the whole full-resolution image
 # (the reference's 37 × 3 grid; a baseline, ~10x slower).
@@ -41,7 +41,9 @@ class RegistrationConfig:
     fine_window_px: int = 6
     # Below this best score the object is declared absent.
     min_score: float = 0.45
-    channels: str = "gray"
+    # "shading" (prepare.prepare): a lab's light moves, dims and throws the arm's shadow over
+    # the object between scan and servo; the grey level follows it, the shading mode not.
+    channels: str = "shading"
     support: str = "circle"
     search: str = "coarse_to_fine"
     # Parabolic sub-pixel (and sub-step rotation) refinement of the correlation peak.
@@ -52,6 +54,9 @@ class RegistrationConfig:
     static_diff_threshold: float = 18.0  # grey levels
     # Blur (sigma, template pixels) applied to both images before matching.
     blur_sigma_px: float = 0.7
+    # Unseen pixels of the image (Image.valid_mask: the robot's fingers, the lens's empty
+    # corners) are filled with the mean of the seen ones this far around (prepare.fill_unseen).
+    unseen_fill_sigma_px: float = 6.0
     # Near-ties between turns (asymmetric templates only): candidates whose score is within
     # tie_margin of the best, at least tie_min_turn_deg away, are re-ranked by tie_criterion
     # (TIE_CRITERIA; "wedge" uses tie_wedges wedges); up to tie_candidates coarse turns are
@@ -111,6 +116,8 @@ class RegistrationConfig:
             raise ConfigError(
                 f"unknown support {self.support!r}; valid: {', '.join(SUPPORT_MODES)}"
             )
+        if not self.unseen_fill_sigma_px > 0:
+            raise ConfigError(f"unseen_fill_sigma_px must be > 0, got {self.unseen_fill_sigma_px}")
         if self.blur_sigma_px < 0:
             raise ConfigError(f"blur_sigma_px must be >= 0, got {self.blur_sigma_px}")
         if not 0.0 <= self.tie_margin <= 1.0:

@@ -48,11 +48,13 @@ from moc.perception.registration.match import (
 )
 from moc.perception.registration.prepare import (
     circle_mask,
+    fill_unseen,
     moving_weights,
     object_weights,
     prepare,
     prepare_colour,
 )
+from moc.perception.registration.prior import SearchPrior, search_window
 from moc.perception.registration.turns import turn_sweep, wedge_score
 from moc.types import Image
 
@@ -133,11 +135,14 @@ class Localizer:
         *,
         table_z_m: float = 0.0,
         min_score: float | None = None,
+        prior: SearchPrior | None = None,
     ) -> Registration:
         """The registered frame's current pose, from the template of the closest height.
 
-        Raises LocalizationError when the best correlation is below min_score (default
-        config.min_score): the object is not in view.
+        With a prior (a tracker's: where the object was a view ago), only matches near it
+        are searched (moc.perception.registration.prior). Raises
+        LocalizationError when the best correlation is below min_score (default
+        config.min_score): the object is not in view (or not near the prior).
         """
         cfg = self.config
         threshold = cfg.min_score if min_score is None else min_score
@@ -152,20 +157,35 @@ class Localizer:
         work_rgb = cv2.resize(image.rgb, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
         work_rgb = np.asarray(work_rgb, dtype=np.uint8)
         work = prepare(work_rgb, cfg.channels, cfg.blur_sigma_px)
+        if image.valid_mask is not None:
+            seen = cv2.resize(
+                image.valid_mask.astype(np.uint8),
+                work.shape[1::-1],
+                interpolation=cv2.INTER_NEAREST,
+            )
+            work = fill_unseen(work, seen > 0, cfg.unseen_fill_sigma_px)
         tpl = prepare(crop.rgb, cfg.channels, cfg.blur_sigma_px)
         if tpl.shape[0] != tpl.shape[1]:
             raise DataError(f"registration templates must be square, got {tpl.shape[:2]}")
         self._weights = None
         if cfg.suppress_static:
             self._weights = self._static_weights(image, crop, table_z_m)
+        work_shape = work_rgb.shape
+        x0 = y0 = 0
+        if prior is not None:
+            x0, y0, x1, y1 = search_window(
+                image, work_shape, prior, table_z_m, crop.m_per_px, tpl.shape[0]
+            )
+            work, work_rgb = work[y0:y1, x0:x1], work_rgb[y0:y1, x0:x1]
         best = self._search(work, tpl, work_rgb, crop)
+        best = dataclasses.replace(best, x_px=best.x_px + x0, y_px=best.y_px + y0)
         if best.score < threshold:
             raise LocalizationError(
                 f"object not found: best registration score {best.score:.3f} is below "
                 f"min_score {threshold} (template {index}, height {crop.height_m:.3f} m); "
                 "is the object in the camera's view?"
             )
-        return _registration(image, work_rgb.shape[:2], best, index, crop, table_z_m)
+        return _registration(image, work_shape[:2], best, index, crop, table_z_m)
 
     def _static_weights(
         self, image: Image, crop: RegistrationCrop, table_z_m: float
@@ -244,8 +264,8 @@ class Localizer:
         self, small_img: NDArray[np.float32], small_tpl: NDArray[np.float32]
     ) -> list[Candidate]:
         """The best match of each coarse rotation, in working (full-resolution) pixels."""
-        cfg = self.config
         results: list[Candidate] = []
+        cfg = self.config
         for k in range(cfg.coarse_rotations):
             angle = 2.0 * math.pi * k / cfg.coarse_rotations
             res, side = self._match(small_img, small_tpl, angle, 1.0)

@@ -6,16 +6,34 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from moc.errors import ConfigError
 from moc.model import RegistrationCrop
 from moc.perception.features import object_mask
 from moc.perception.registration.config import RegistrationConfig
 from moc.types import Image
 
+# The "shading" mode: the log grey level high-passed at this sigma (template pixels), times
+# SHADING_GAIN (a 1 % change of light is then about one grey level of a mid-grey), beside the
+# Lab chroma channels as they are.
+SHADING_SIGMA_PX = 4.0
+SHADING_GAIN = 100.0
+
 
 def prepare(rgb: NDArray[np.uint8], channels: str, blur_sigma_px: float) -> NDArray[np.float32]:
-    """An RGB image as float32 for matching: grey or RGB ("gray", "rgb"), then blurred."""
+    """An RGB image as float32 for matching, then blurred: grey, RGB, or "shading".
+
+    "shading" is insensitive to the light: exposure, the light's strength and shadows scale
+    the grey level, which in its log is an offset, smooth inside a shadow, that the high-pass
+    removes (the arm's shadow across an object at scan time is left as its edge only); the
+    Lab chroma (a, b) keeps what the high-pass loses, a dark can on brown wood.
+    """
     if channels == "gray":
         work = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    elif channels == "shading":
+        grey = np.log1p(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32))
+        detail = (grey - cv2.GaussianBlur(grey, (0, 0), SHADING_SIGMA_PX)) * SHADING_GAIN
+        lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+        work = np.dstack([detail, lab[..., 1], lab[..., 2]])
     else:
         work = rgb.astype(np.float32)
     if blur_sigma_px > 0:
@@ -43,6 +61,29 @@ def prepare_colour(
     lab[..., 0] = light - cv2.GaussianBlur(light, (0, 0), sigma)
     lab[..., 1:] *= weight
     return np.ascontiguousarray(lab, dtype=np.float32)
+
+
+def fill_unseen(
+    work: NDArray[np.float32], valid: NDArray[np.bool_], sigma_px: float
+) -> NDArray[np.float32]:
+    """work (H, W) or (H, W, C) with its unseen pixels (valid False: the robot's own fingers,
+    the lens's empty corners) replaced by the blurred mean of the seen ones around them.
+
+    A dark finger in the view is a sharp, high-contrast shape that follows the camera: left
+    in, it draws the template's match towards itself and the servo after it, view by view.
+    Filled smoothly it holds nothing a template can lock on.
+    """
+    if valid.shape != work.shape[:2]:
+        raise ConfigError(f"valid mask {valid.shape} does not match the image {work.shape[:2]}")
+    if valid.all():
+        return work
+    weight = valid.astype(np.float32)
+    spread = np.maximum(cv2.GaussianBlur(weight, (0, 0), sigma_px), 1e-6)
+    if work.ndim == 3:
+        weight = weight[..., None]
+        spread = spread[..., None]
+    mean = cv2.GaussianBlur(work * weight, (0, 0), sigma_px).reshape(work.shape) / spread
+    return np.asarray(np.where(weight > 0, work, mean), dtype=np.float32)
 
 
 # Masks by side, built once: every match at one template size reuses its mask (never

@@ -1,0 +1,139 @@
+"""The localizer under a lab's light and its own arm: shadows, fingers in view, a tracker's
+prior. Synthetic overhead images, so every pixel's truth is known."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from moc.errors import ConfigError, LocalizationError
+from moc.geometry import Pose
+from moc.perception.registration import (
+    Localizer,
+    RegistrationConfig,
+    SearchPrior,
+    make_registration_crop,
+)
+from moc.perception.registration.prepare import fill_unseen
+from moc.types import CameraIntrinsics, Image
+
+INTR = CameraIntrinsics.from_fovy(640, 400, 55.0)
+# Straight down from 0.3 m: image +u is table +x, image +v is table -y.
+CAM = Pose.from_rotation(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.3]))
+M_PER_PX = 0.3 / INTR.fx_px
+
+
+def table(seed: int) -> NDArray[np.uint8]:
+    """A wood-brown table with a smooth random grain (400, 640, 3)."""
+    rng = np.random.default_rng(seed)
+    grain = cv2.resize(rng.random((40, 64)).astype(np.float32), (640, 400))
+    base = np.array([150.0, 105.0, 70.0], dtype=np.float32)
+    return np.clip(base * (0.8 + 0.4 * grain[..., None]), 0, 255).astype(np.uint8)
+
+
+def object_patch(seed: int) -> NDArray[np.uint8]:
+    """A 60 x 40 px printed box top: green with a pale label and dark print."""
+    rng = np.random.default_rng(seed)
+    patch = np.zeros((40, 60, 3), dtype=np.uint8)
+    patch[:] = (60, 140, 50)
+    patch[8:32, 10:38] = (225, 220, 190)
+    print_px = rng.random((24, 28)) < 0.25
+    patch[8:32, 10:38][print_px] = (40, 30, 30)
+    return patch
+
+
+def put(rgb: NDArray[np.uint8], patch: NDArray[np.uint8], u_px: int, v_px: int) -> None:
+    """Paste patch with its centre at pixel (u, v)."""
+    h, w = patch.shape[:2]
+    rgb[v_px - h // 2 : v_px - h // 2 + h, u_px - w // 2 : u_px - w // 2 + w] = patch
+
+
+def shadow(rgb: NDArray[np.uint8], where: NDArray[np.bool_], dim: float = 0.45) -> None:
+    """Darken the pixels where (H, W): direct light blocked, ambient left."""
+    rgb[where] = (rgb[where].astype(np.float32) * dim).astype(np.uint8)
+
+
+def image(rgb: NDArray[np.uint8], valid: NDArray[np.bool_] | None = None) -> Image:
+    return Image(rgb=rgb, intrinsics=INTR, table_T_camera=CAM, robot_time_s=0.0, valid_mask=valid)
+
+
+def table_xy(u_px: float, v_px: float) -> tuple[float, float]:
+    """The table point seen at pixel (u, v)."""
+    return ((u_px - INTR.cx_px) * M_PER_PX, -(v_px - INTR.cy_px) * M_PER_PX)
+
+
+def scan_crop(seed: int, *, shadowed: bool) -> tuple[object, tuple[float, float]]:
+    """A registration crop of the object at the image centre, the arm's shadow over its left
+    half if shadowed; and the table point the crop's centre sees."""
+    rgb = table(seed)
+    cu, cv = round(INTR.cx_px), round(INTR.cy_px)
+    put(rgb, object_patch(seed), cu, cv)
+    if shadowed:
+        cols = np.arange(640)[None, :] < cu
+        rows = np.arange(400)[:, None] > cv - 60
+        shadow(rgb, cols & rows)
+    crop = make_registration_crop(image(rgb), table_z_m=0.0)
+    return crop, table_xy(INTR.cx_px, INTR.cy_px)
+
+
+def located(
+    config: RegistrationConfig, crop: object, view: Image, **kw: object
+) -> tuple[float, float]:
+    reg = Localizer(config).locate(view, [crop], **kw)  # type: ignore[list-item, arg-type]
+    return reg.x_m, reg.y_m
+
+
+def test_the_arms_shadow_across_the_object_at_scan_time_does_not_move_the_fix() -> None:
+    crop, _ = scan_crop(11, shadowed=True)
+    rgb = table(12)
+    u, v = 380, 170
+    put(rgb, object_patch(11), u, v)
+    # Now the light comes from elsewhere: a shadow band beside the object, not over it.
+    band = (np.arange(640)[None, :] > 420) & (np.arange(400)[:, None] > 120)
+    shadow(rgb, np.broadcast_to(band, (400, 640)).copy())
+    want = table_xy(u - 0.5, v - 0.5)  # the patch's centre lies between pixels
+    shading = located(RegistrationConfig(suppress_static=False), crop, image(rgb))
+    gray = located(RegistrationConfig(suppress_static=False, channels="gray"), crop, image(rgb))
+    # Within 3 px (the scan's shadow edge stays, as an edge across the object) ...
+    assert math.dist(shading, want) < 3 * M_PER_PX
+    # ... where the grey level matches the shadowed half to the new shadow, 10 cm off.
+    assert math.dist(gray, want) > 50 * M_PER_PX
+
+
+def test_the_robots_own_fingers_are_not_matched() -> None:
+    crop, _ = scan_crop(21, shadowed=False)
+    rgb = table(22)
+    put(rgb, object_patch(21), 420, 260)
+    # A finger in view that looks just like the object (the worst case), marked unseen.
+    put(rgb, object_patch(21), 250, 40)
+    valid = np.ones((400, 640), dtype=bool)
+    valid[10:70, 210:290] = False
+    cfg = RegistrationConfig(suppress_static=False)
+    assert math.dist(located(cfg, crop, image(rgb, valid)), table_xy(419.5, 259.5)) < 3 * M_PER_PX
+    filled = fill_unseen(rgb.astype(np.float32), valid, 6.0)
+    assert np.array_equal(filled[valid], rgb[valid].astype(np.float32))
+    assert float(filled[10:70, 210:290].std()) < float(rgb[10:70, 210:290].astype(float).std())
+    with pytest.raises(ConfigError, match="valid mask"):
+        fill_unseen(rgb.astype(np.float32), valid[:10], 6.0)
+
+
+def test_a_prior_keeps_the_search_near_the_tracked_object() -> None:
+    crop, _ = scan_crop(31, shadowed=False)
+    rgb = table(32)
+    put(rgb, object_patch(31), 200, 200)
+    put(rgb, object_patch(31), 450, 200)  # a twin 250 px (~10 cm) away
+    cfg = RegistrationConfig(suppress_static=False)
+    right = table_xy(449.5, 199.5)
+    left = table_xy(199.5, 199.5)
+    near_right = SearchPrior(xy_m=(right[0] + 0.01, right[1]), radius_m=0.03)
+    near_left = SearchPrior(xy_m=(left[0] - 0.01, left[1]), radius_m=0.03)
+    assert math.dist(located(cfg, crop, image(rgb), prior=near_right), right) < 3 * M_PER_PX
+    assert math.dist(located(cfg, crop, image(rgb), prior=near_left), left) < 3 * M_PER_PX
+    with pytest.raises(LocalizationError, match="out of view"):
+        located(cfg, crop, image(rgb), prior=SearchPrior(xy_m=(1.0, 1.0)))
+    with pytest.raises(ConfigError, match="radius_m"):
+        SearchPrior(xy_m=(0.0, 0.0), radius_m=0.0)
