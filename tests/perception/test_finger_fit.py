@@ -148,3 +148,41 @@ def test_fit_fingers_puts_first_the_setting_whose_grasp_holds() -> None:
     slab = raster_depth(box(0.3, 0.3, 0.05), noise_m=0.005)  # wider than the scanned map
     with pytest.raises(NoGraspError, match=r"narrow \(opens 4\.9 cm\).*wide \(opens 8\.7 cm\)"):
         fit_fingers(slab, {"narrow": NARROW, "wide": WIDE})
+
+
+def test_equal_settings_take_the_narrowest_closing_and_flat_objects_the_filters_order() -> None:
+    # Both settings hold a 4 cm cube through its middle with room: the one closing further
+    # comes first, whichever order they are offered in.
+    cube = raster_depth(box(0.04, 0.04, 0.06), noise_m=0.003)
+    far = Fingers(closed_gap_m=0.005, open_gap_m=0.09)
+    near = Fingers(closed_gap_m=0.015, open_gap_m=0.09)
+    for options in ({"near": near, "far": far}, {"far": far, "near": near}):
+        assert next(name for name, _ in fit_fingers(cube, options)) == "far"
+    # A 1.5 cm tall slab is grasped at the table, where the map cannot resolve its section:
+    # the fitting grasps stay in the filter's order, roomy first.
+    slab = raster_depth(box(0.02, 0.08, 0.015), noise_m=0.003)
+    ((_, grasps),) = fit_fingers(slab, {"narrow": NARROW})
+    cfg = PickConfig()
+    roomy = fitting_proposals(
+        slab,
+        NARROW,
+        grasp_depth_m=cfg.grasp_depth_m,
+        min_grasp_z_m=cfg.min_grasp_z_m,
+        margin_m=cfg.comfort_margin_m,
+    )
+    assert roomy and grasps[: len(roomy)] == roomy
+
+
+def test_an_empty_map_has_no_grasp_and_bad_pick_settings_are_refused() -> None:
+    empty = raster_depth(lambda x, y: 0.0 * x, noise_m=0.003)
+    with pytest.raises(NoGraspError, match="no finger setting fits"):
+        fit_fingers(empty, {"narrow": NARROW})
+    bads = (
+        {"grasp_friction": 0.0},
+        {"lever_arm_step_m": -0.01},
+        {"min_grip_m": -1e-3},
+        {"min_body_m": -1e-3},
+    )
+    for bad in bads:
+        with pytest.raises(ConfigError, match="grasp_friction and lever_arm_step_m"):
+            PickConfig(**bad)  # type: ignore[arg-type]

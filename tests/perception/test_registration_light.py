@@ -4,6 +4,7 @@ prior. Synthetic overhead images, so every pixel's truth is known."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import numpy as np
@@ -12,6 +13,7 @@ from numpy.typing import NDArray
 
 from moc.errors import ConfigError, LocalizationError
 from moc.geometry import Pose
+from moc.model import RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     RegistrationConfig,
@@ -58,6 +60,7 @@ def shadow(rgb: NDArray[np.uint8], where: NDArray[np.bool_], dim: float = 0.45) 
 
 
 def image(rgb: NDArray[np.uint8], valid: NDArray[np.bool_] | None = None) -> Image:
+    """The overhead view rgb from CAM, with its seen pixels (None: all)."""
     return Image(rgb=rgb, intrinsics=INTR, table_T_camera=CAM, robot_time_s=0.0, valid_mask=valid)
 
 
@@ -66,7 +69,7 @@ def table_xy(u_px: float, v_px: float) -> tuple[float, float]:
     return ((u_px - INTR.cx_px) * M_PER_PX, -(v_px - INTR.cy_px) * M_PER_PX)
 
 
-def scan_crop(seed: int, *, shadowed: bool) -> tuple[object, tuple[float, float]]:
+def scan_crop(seed: int, *, shadowed: bool) -> tuple[RegistrationCrop, tuple[float, float]]:
     """A registration crop of the object at the image centre, the arm's shadow over its left
     half if shadowed; and the table point the crop's centre sees."""
     rgb = table(seed)
@@ -81,9 +84,10 @@ def scan_crop(seed: int, *, shadowed: bool) -> tuple[object, tuple[float, float]
 
 
 def located(
-    config: RegistrationConfig, crop: object, view: Image, **kw: object
+    config: RegistrationConfig, crop: RegistrationCrop, view: Image, **kw: Any
 ) -> tuple[float, float]:
-    reg = Localizer(config).locate(view, [crop], **kw)  # type: ignore[list-item, arg-type]
+    """Where the localizer puts the registered frame in view (table x, y)."""
+    reg = Localizer(config).locate(view, [crop], **kw)
     return reg.x_m, reg.y_m
 
 
@@ -107,18 +111,34 @@ def test_the_arms_shadow_across_the_object_at_scan_time_does_not_move_the_fix() 
 def test_the_robots_own_fingers_are_not_matched() -> None:
     crop, _ = scan_crop(21, shadowed=False)
     rgb = table(22)
-    put(rgb, object_patch(21), 420, 260)
-    # A finger in view that looks just like the object (the worst case), marked unseen.
-    put(rgb, object_patch(21), 250, 40)
+    scuffed = object_patch(21)
+    scuffed[30:40, 40:60] = (120, 90, 60)  # the real object is partly hidden ...
+    put(rgb, scuffed, 420, 260)
+    # ... and a finger in view looks exactly like the template (the worst case).
+    put(rgb, object_patch(21), 200, 130)
     valid = np.ones((400, 640), dtype=bool)
-    valid[10:70, 210:290] = False
+    valid[100:160, 160:240] = False
     cfg = RegistrationConfig(suppress_static=False)
-    assert math.dist(located(cfg, crop, image(rgb, valid)), table_xy(419.5, 259.5)) < 3 * M_PER_PX
-    filled = fill_unseen(rgb.astype(np.float32), valid, 6.0)
-    assert np.array_equal(filled[valid], rgb[valid].astype(np.float32))
-    assert float(filled[10:70, 210:290].std()) < float(rgb[10:70, 210:290].astype(float).std())
+    real, finger = table_xy(419.5, 259.5), table_xy(199.5, 129.5)
+    assert math.dist(located(cfg, crop, image(rgb)), finger) < 3 * M_PER_PX  # unmasked
+    assert math.dist(located(cfg, crop, image(rgb, valid)), real) < 3 * M_PER_PX
+
+
+def test_unseen_pixels_are_filled_from_the_seen_ones_around_them() -> None:
+    rgb = table(23).astype(np.float32)
+    valid = np.ones((400, 640), dtype=bool)
+    valid[100:300, 200:440] = False  # wider than the first sigma reaches
+    rgb[~valid] = 0.0  # a black finger
+    filled = fill_unseen(rgb, valid, 6.0)
+    assert np.array_equal(filled[valid], rgb[valid])
+    seen_low, seen_high = rgb[valid].min(axis=0), rgb[valid].max(axis=0)
+    inside = filled[~valid]
+    assert (inside >= seen_low - 1.0).all() and (inside <= seen_high + 1.0).all()
+    grey = fill_unseen(rgb[..., 0], valid, 6.0)  # (H, W) too
+    assert grey.shape == (400, 640) and float(grey[200, 320]) > 0.5 * float(seen_low[0])
+    assert fill_unseen(rgb, np.zeros_like(valid), 6.0) is rgb  # nothing seen: nothing to fill from
     with pytest.raises(ConfigError, match="valid mask"):
-        fill_unseen(rgb.astype(np.float32), valid[:10], 6.0)
+        fill_unseen(rgb, valid[:10], 6.0)
 
 
 def test_a_prior_keeps_the_search_near_the_tracked_object() -> None:
@@ -133,6 +153,12 @@ def test_a_prior_keeps_the_search_near_the_tracked_object() -> None:
     near_left = SearchPrior(xy_m=(left[0] - 0.01, left[1]), radius_m=0.03)
     assert math.dist(located(cfg, crop, image(rgb), prior=near_right), right) < 3 * M_PER_PX
     assert math.dist(located(cfg, crop, image(rgb), prior=near_left), left) < 3 * M_PER_PX
+    # A prior near the border: the window is clipped to the image and still finds it.
+    rgb2 = table(33)
+    put(rgb2, object_patch(31), 520, 120)  # the window is cut by the top border
+    edge = table_xy(519.5, 119.5)
+    near_edge = SearchPrior(xy_m=(edge[0] + 0.01, edge[1] - 0.01), radius_m=0.03)
+    assert math.dist(located(cfg, crop, image(rgb2), prior=near_edge), edge) < 3 * M_PER_PX
     with pytest.raises(LocalizationError, match="out of view"):
         located(cfg, crop, image(rgb), prior=SearchPrior(xy_m=(1.0, 1.0)))
     with pytest.raises(ConfigError, match="radius_m"):

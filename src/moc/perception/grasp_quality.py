@@ -42,17 +42,21 @@ _SOLID_ABOVE_M = 0.002  # the section: columns this far above the fingertips
 
 @dataclass(frozen=True, kw_only=True)
 class GraspQuality:
-    """The worst contact's slope (tan of its normal's angle to the closing axis; inf when the
-    fingers close on nothing at their tips' height), the chord between the contacts and the
-    lever arm of the object's weight."""
+    """How a grasp would hold: its worst contact's slope, its chord and its lever arm.
+
+    contact_slope is tan of the worst contact normal's angle to the closing axis (inf when
+    the fingers close on nothing at their tips' height).
+    """
 
     contact_slope: float
     chord_m: float  # 0 when nothing is between the fingers at their tips' height
     lever_arm_m: float
 
     def holds(self, fingers: Fingers, *, friction: float, min_grip_m: float) -> bool:
-        """Whether both contacts lie inside the friction cone of this coefficient and the
-        chord stops the fingers at least min_grip_m short of closed."""
+        """Whether the grasp holds: both contacts in the friction cone, the fingers stopped.
+
+        The chord must stop the fingers at least min_grip_m short of closed.
+        """
         return self.contact_slope <= friction and self.chord_m >= fingers.closed_gap_m + min_grip_m
 
 
@@ -105,16 +109,18 @@ def grasp_quality(
     fingertip_z_m: float,
     centroid_xy_m: tuple[float, float],
 ) -> GraspQuality:
-    """The contact slope and lever arm of a model-frame grasp with its fingertips at
-    fingertip_z_m (see the module docstring)."""
+    """The quality of a model-frame grasp with its fingertips at fingertip_z_m.
+
+    See the module docstring for the contact slope, the chord and the lever arm.
+    """
     if fingers.width_m <= 0:
         raise ConfigError(f"fingers.width_m must be > 0, got {fingers.width_m}")
     grid = filled_grid(depth.heightmap_m)
     u = np.array([math.cos(grasp.theta_rad), math.sin(grasp.theta_rad)])  # closing axis
     v = np.array([-u[1], u[0]])  # across it
-    half = fingers.open_gap_m / 2.0
-    t_m = np.arange(-half, half + _STEP_M / 2, _STEP_M)
-    half_width = fingers.width_m / 2.0
+    half_open_m = fingers.open_gap_m / 2.0
+    t_m = np.arange(-half_open_m, half_open_m + _STEP_M / 2, _STEP_M)
+    half_width_m = fingers.width_m / 2.0
 
     def contacts_at(across_m: float) -> tuple[float, float] | None:
         x = grasp.x_m + t_m * u[0] + across_m * v[0]
@@ -123,7 +129,8 @@ def grasp_quality(
 
     centre = contacts_at(0.0)
     slope = _slope(
-        centre, [(half_width, contacts_at(half_width)), (half_width, contacts_at(-half_width))]
+        centre,
+        [(half_width_m, contacts_at(half_width_m)), (half_width_m, contacts_at(-half_width_m))],
     )
     to_centroid = np.array([centroid_xy_m[0] - grasp.x_m, centroid_xy_m[1] - grasp.y_m])
     return GraspQuality(

@@ -12,8 +12,10 @@ from moc.errors import ConfigError, NoGraspError
 from moc.model import DepthData, GraspData, GraspProposal, ObjectModel
 from moc.perception.grasp_quality import grasp_quality
 from moc.perception.grasps import (
+    GraspConfig,
     finger_clearance_m,
     fitting_proposals,
+    largest_patch,
     object_frame,
     top_height_m,
 )
@@ -42,12 +44,12 @@ def _grasp_key(
     top = top_height_m(
         depth, grasp, half_span_m=fingers.inner_half_span_m, half_width_m=config.top_half_width_m
     )
-    tips_z = config.min_grasp_z_m if top is None else top - config.grasp_depth_m
+    tips_z_m = config.min_grasp_z_m if top is None else top - config.grasp_depth_m
     quality = grasp_quality(
         depth,
         grasp,
         fingers,
-        fingertip_z_m=max(config.min_grasp_z_m, tips_z),
+        fingertip_z_m=max(config.min_grasp_z_m, tips_z_m),
         centroid_xy_m=centroid_xy_m,
     )
     return (
@@ -90,6 +92,19 @@ def _ranked(
     return sorted(keyed, key=lambda k: k[0])
 
 
+def _object_top_m(depth: DepthData) -> float:
+    """The highest cell of the map's largest raised patch, 0 without one.
+
+    One noise spike on the table is not the object's top.
+    """
+    grid = np.asarray(depth.heightmap_m, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        raised = np.isfinite(grid) & (grid > GraspConfig().min_object_height_m)
+    if not raised.any():
+        return 0.0
+    return float(grid[largest_patch(raised)].max())
+
+
 def fit_fingers(
     depth: DepthData, options: Mapping[str, Fingers], *, config: PickConfig | None = None
 ) -> list[tuple[str, list[GraspProposal]]]:
@@ -110,14 +125,12 @@ def fit_fingers(
     cfg = config or PickConfig()
     if not options:
         raise ConfigError("fit_fingers needs at least one finger setting")
-    frame = object_frame(depth)
     # A flat object (a fork, a plate) is grasped at min_grasp_z_m, where its section is a
     # cell or two of the map, noise included: contacts and chords read there would be the
     # interpolation's, so the filter's order stands. Taller objects are taken grasp_depth_m
     # below their top, through their body.
-    top_m = float(np.nanmax(depth.heightmap_m)) if np.isfinite(depth.heightmap_m).any() else 0.0
-    resolved = top_m >= cfg.grasp_depth_m + cfg.min_grasp_z_m + cfg.min_body_m
-    centroid = frame.centre_xy_m if resolved else None
+    resolved = _object_top_m(depth) >= cfg.grasp_depth_m + cfg.min_grasp_z_m + cfg.min_body_m
+    centroid_xy_m = object_frame(depth).centre_xy_m if resolved else None
     fitted: list[tuple[_GraspKey, float, str, list[GraspProposal]]] = []
     for name, fingers in options.items():
         proposals = fitting_proposals(
@@ -130,7 +143,7 @@ def fit_fingers(
         )
         if not proposals:
             continue
-        ranked = _ranked(depth, fingers, proposals, centroid, cfg)
+        ranked = _ranked(depth, fingers, proposals, centroid_xy_m, cfg)
         fitted.append((ranked[0][0], fingers.closed_gap_m, name, [g for _, g in ranked]))
     if not fitted:
         widths = ", ".join(f"{n} (opens {f.open_gap_m * 100:.1f} cm)" for n, f in options.items())
@@ -143,7 +156,7 @@ def fit_grasps(robot: Robot, model: ObjectModel) -> ObjectModel:
 
     A fresh scan's proposals (no attempts yet, made for no fingers in particular) are
     replaced by those whose open fingers reach down beside the object, for every slot where
-    any do, best-fitting slot first (moc.tasks.pick.fit_fingers). A model with attempts, or
+    any do, best slot first (fit_fingers). A model with attempts, or
     whose proposals already name their fingers, is returned as it is: its experiences stay
     valid. NoGraspError when the object is too wide for every slot.
     """

@@ -108,9 +108,15 @@ class PickConfig:
                 raise ConfigError(f"PickConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.min_grasp_z_m >= 0.0:
             raise ConfigError(f"PickConfig.min_grasp_z_m must be >= 0, got {self.min_grasp_z_m}")
-        if not (self.grasp_friction > 0.0 and self.lever_arm_step_m > 0.0 and self.min_grip_m >= 0):
+        if not (
+            self.grasp_friction > 0.0
+            and self.lever_arm_step_m > 0.0
+            and self.min_grip_m >= 0.0
+            and self.min_body_m >= 0.0
+        ):
             raise ConfigError(
-                "PickConfig.grasp_friction and lever_arm_step_m must be > 0, min_grip_m >= 0"
+                "PickConfig.grasp_friction and lever_arm_step_m must be > 0, min_grip_m and "
+                "min_body_m >= 0"
             )
         if not self.jam_tolerance_m > 0.0 or not self.shake_m >= 0.0:
             raise ConfigError("PickConfig.jam_tolerance_m must be > 0 and shake_m >= 0")

@@ -223,7 +223,8 @@ def servo_to_object(
     hand = robot.hand_pose()
     for iterations in range(1, max_iterations + 1):
         if iterations > 1:
-            reg = _tracked(loc, image, chosen, table_z_m, estimates[-1], track_radius_m)
+            # A tall object's apparent offset is gain times its true one.
+            reg = _tracked(loc, image, chosen, table_z_m, estimates[-1], track_radius_m * gain)
         step = _step(reg, image, table_z_m, gain, previous)
         gain, new_xy, new_theta = step.gain, step.xy_m, step.theta_rad
         step_m, step_rad = step.step_m, step.step_rad

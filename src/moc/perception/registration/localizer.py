@@ -48,7 +48,7 @@ from moc.perception.registration.match import (
 )
 from moc.perception.registration.prepare import (
     circle_mask,
-    fill_unseen,
+    filled_rgb,
     moving_weights,
     object_weights,
     prepare,
@@ -156,14 +156,11 @@ class Localizer:
         factor = image_m_per_px / crop.m_per_px
         work_rgb = cv2.resize(image.rgb, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
         work_rgb = np.asarray(work_rgb, dtype=np.uint8)
-        work = prepare(work_rgb, cfg.channels, cfg.blur_sigma_px)
         if image.valid_mask is not None:
-            seen = cv2.resize(
-                image.valid_mask.astype(np.uint8),
-                work.shape[1::-1],
-                interpolation=cv2.INTER_NEAREST,
-            )
-            work = fill_unseen(work, seen > 0, cfg.unseen_fill_sigma_px)
+            # Filled before the matching image is made: its high-pass would spread a
+            # finger's edge into the seen pixels beside it.
+            work_rgb = filled_rgb(work_rgb, image.valid_mask, cfg.unseen_fill_sigma_px)
+        work = prepare(work_rgb, cfg.channels, cfg.blur_sigma_px)
         tpl = prepare(crop.rgb, cfg.channels, cfg.blur_sigma_px)
         if tpl.shape[0] != tpl.shape[1]:
             raise DataError(f"registration templates must be square, got {tpl.shape[:2]}")
@@ -318,7 +315,7 @@ class Localizer:
         By tie_criterion: the residual sweep's turn (see _sweep_tie), the best match on the
         colour images after refining each there (_colour_tie), or, without colour_rgb (the
         working image's and the template's RGB), the one whose worst wedge matches best
-        (turns.wedge_score): the whole-disc grey NCC of a near-symmetric view hardly sees
+        (turns.wedge_score): the whole-disc NCC of a near-symmetric view hardly sees
         the detail that tells its turns apart, and the shading, which follows the light and
         not the object, can favour a wrong turn.
         """
@@ -362,9 +359,9 @@ class Localizer:
         if abs(math.remainder(angle - best.angle_rad, 2 * math.pi)) <= math.radians(
             cfg.sweep_agree_deg
         ):
-            return best  # the grey turn agrees, and is the finer of the two
-        # Otherwise the sweep's turn stands, and the grey image only places the object
-        # at it: refined in turn too, the grey optimum slides back towards where the
+            return best  # the matching image's turn agrees, and is the finer of the two
+        # Otherwise the sweep's turn stands, and the matching image only places the object
+        # at it: refined in turn too, its optimum slides back towards where the
         # light falls as it did at scan time (degrees, on a tall shiny bottle).
         swept = Candidate(score=-2.0, x_px=x, y_px=y, angle_rad=angle, scale=best.scale)
         placed = self._refine_position(image, template, swept)
@@ -381,14 +378,14 @@ class Localizer:
         cfg = self.config
         img_c = prepare_colour(colour_rgb[0], cfg)
         tpl_c = prepare_colour(colour_rgb[1], cfg)
-        # Each turn is refined again on the colour image: the grey optimum of a wrong
+        # Each turn is refined again on the colour image: the matching image's optimum of a wrong
         # turn's neighbourhood may sit degrees away from where the colour agrees best.
         refine = self._refine if cfg.colour_full_refine else self._refine_turn
         again = [refine(img_c, tpl_c, cand)[0] for cand in turns]
         pick = max(again, key=lambda cand: cand.score)
-        # Keep the grey score (what min_score is set against) at the chosen pose.
-        grey = self._score_at(image, template, pick, pick.angle_rad, pick.scale)[0]
-        return dataclasses.replace(pick, score=grey)
+        # Keep the matching image's score (what min_score is set against) at the pose.
+        score = self._score_at(image, template, pick, pick.angle_rad, pick.scale)[0]
+        return dataclasses.replace(pick, score=score)
 
     def _exhaustive(self, image: NDArray[np.float32], template: NDArray[np.float32]) -> Candidate:
         """Every rotation × scale over the whole image (the reference's search; a baseline)."""

@@ -66,24 +66,46 @@ def prepare_colour(
 def fill_unseen(
     work: NDArray[np.float32], valid: NDArray[np.bool_], sigma_px: float
 ) -> NDArray[np.float32]:
-    """work (H, W) or (H, W, C) with its unseen pixels (valid False: the robot's own fingers,
-    the lens's empty corners) replaced by the blurred mean of the seen ones around them.
+    """work (H, W) or (H, W, C) with its unseen pixels filled from the seen ones around them.
 
-    A dark finger in the view is a sharp, high-contrast shape that follows the camera: left
-    in, it draws the template's match towards itself and the servo after it, view by view.
-    Filled smoothly it holds nothing a template can lock on.
+    valid is False where the camera sees nothing real (the robot's own fingers, the lens's
+    empty corners). A dark finger is a sharp, high-contrast shape that follows the camera:
+    left in, it draws the template's match, and the servo after it, towards itself. Each
+    unseen pixel takes the blurred mean of the seen pixels around it, at sigma_px, then at
+    4 and 16 times it where nothing was seen that near, else the mean of all seen pixels.
     """
     if valid.shape != work.shape[:2]:
         raise ConfigError(f"valid mask {valid.shape} does not match the image {work.shape[:2]}")
-    if valid.all():
+    if valid.all() or not valid.any():
         return work
+    channels = work.reshape(work.shape[0], work.shape[1], -1)
     weight = valid.astype(np.float32)
-    spread = np.maximum(cv2.GaussianBlur(weight, (0, 0), sigma_px), 1e-6)
-    if work.ndim == 3:
-        weight = weight[..., None]
-        spread = spread[..., None]
-    mean = cv2.GaussianBlur(work * weight, (0, 0), sigma_px).reshape(work.shape) / spread
-    return np.asarray(np.where(weight > 0, work, mean), dtype=np.float32)
+    out = channels.copy()
+    todo = ~valid
+    for sigma in (sigma_px, 4.0 * sigma_px, 16.0 * sigma_px):
+        spread = cv2.GaussianBlur(weight, (0, 0), sigma)
+        # Only where the seen pixels weigh enough for their mean to be theirs.
+        here = todo & (spread > 0.05)
+        for c in range(channels.shape[2]):
+            mean = cv2.GaussianBlur(channels[..., c] * weight, (0, 0), sigma) / np.maximum(
+                spread, 1e-6
+            )
+            out[..., c][here] = mean[here]
+        todo &= ~here
+    if todo.any():
+        out[todo] = channels[valid].mean(axis=0)
+    return np.asarray(out.reshape(work.shape), dtype=np.float32)
+
+
+def filled_rgb(
+    rgb: NDArray[np.uint8], valid_mask: NDArray[np.bool_], sigma_px: float
+) -> NDArray[np.uint8]:
+    """rgb (any size) with the pixels a full-size valid_mask marks unseen filled (fill_unseen)."""
+    seen = cv2.resize(
+        valid_mask.astype(np.uint8), rgb.shape[1::-1], interpolation=cv2.INTER_NEAREST
+    )
+    filled = fill_unseen(rgb.astype(np.float32), seen > 0, sigma_px)
+    return np.clip(np.rint(filled), 0, 255).astype(np.uint8)
 
 
 # Masks by side, built once: every match at one template size reuses its mask (never

@@ -39,9 +39,12 @@ def search_window(
     m_per_px: float,
     side_px: int,
 ) -> tuple[int, int, int, int]:
-    """(x0, y0, x1, y1) of the working image (m_per_px at the table, work_shape) where a
-    template side_px wide can sit with its centre within the prior's radius of where its
-    point is seen; LocalizationError when that place is out of view."""
+    """The window (x0, y0, x1, y1) of the working image where the template may sit.
+
+    The working image has m_per_px at the table and shape work_shape; the template, side_px
+    wide, may have its centre up to the prior's radius along either image axis (a square)
+    from where the prior's point is seen. LocalizationError when that place is out of view.
+    """
     cam, intr = image.table_T_camera, image.intrinsics
     point = cam.inverse().transform_point(np.array([prior.xy_m[0], prior.xy_m[1], table_z_m]))
     if point[2] <= 1e-6:
@@ -49,11 +52,17 @@ def search_window(
     u_px = intr.fx_px * point[0] / point[2] + intr.cx_px
     v_px = intr.fy_px * point[1] / point[2] + intr.cy_px
     # Full-resolution pixel -> working pixel (cv2.resize maps pixel centres this way).
-    wx = (u_px + 0.5) * work_shape[1] / image.rgb.shape[1] - 0.5
-    wy = (v_px + 0.5) * work_shape[0] / image.rgb.shape[0] - 0.5
-    half = prior.radius_m / m_per_px + side_px / 2.0 + 2.0
-    x0, x1 = max(0, int(wx - half)), min(work_shape[1], math.ceil(wx + half) + 1)
-    y0, y1 = max(0, int(wy - half)), min(work_shape[0], math.ceil(wy + half) + 1)
+    work_x_px = (u_px + 0.5) * work_shape[1] / image.rgb.shape[1] - 0.5
+    work_y_px = (v_px + 0.5) * work_shape[0] / image.rgb.shape[0] - 0.5
+    half_px = prior.radius_m / m_per_px + side_px / 2.0 + 2.0
+    x0, x1 = (
+        max(0, int(work_x_px - half_px)),
+        min(work_shape[1], math.ceil(work_x_px + half_px) + 1),
+    )
+    y0, y1 = (
+        max(0, int(work_y_px - half_px)),
+        min(work_shape[0], math.ceil(work_y_px + half_px) + 1),
+    )
     if x1 - x0 < side_px or y1 - y0 < side_px:
         raise LocalizationError(
             f"the predicted place ({prior.xy_m[0]:.3f}, {prior.xy_m[1]:.3f}) m is out of view"

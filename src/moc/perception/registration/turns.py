@@ -196,8 +196,9 @@ def wedge_score(
         m = keep & (wedge == k)
         if np.count_nonzero(m) < 20:
             continue
-        a = patch[m] - patch[m].mean()
-        b = tpl[m] - tpl[m].mean()
+        # Per channel means, then one correlation over every channel (as matchTemplate).
+        a = (patch[m] - patch[m].mean(axis=0)).ravel()
+        b = (tpl[m] - tpl[m].mean(axis=0)).ravel()
         denom = float(np.linalg.norm(a) * np.linalg.norm(b))
         if denom > 0:
             worst = min(worst, float(a @ b) / denom)
