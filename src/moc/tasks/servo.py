@@ -223,7 +223,6 @@ def servo_to_object(
     hand = robot.hand_pose()
     for iterations in range(1, max_iterations + 1):
         if iterations > 1:
-            # A tall object's apparent offset is gain times its true one.
             reg = _tracked(loc, image, chosen, table_z_m, estimates[-1], track_radius_m * gain)
         step = _step(reg, image, table_z_m, gain, previous)
         gain, new_xy, new_theta = step.gain, step.xy_m, step.theta_rad
@@ -263,9 +262,10 @@ def _tracked(
 ) -> Registration:
     """The object in a view taken over the last estimate, searched only near it.
 
-    A match farther off is what moves with the camera (the arm's shadow). The turn stays
-    free: the first, off-centre view may have taken a near-symmetric object's other turn,
-    which the centred views' tie-breaks put right.
+    radius_m is the caller's radius times the parallax gain: a tall object's apparent offset
+    is gain times its true one. A match farther off is what moves with the camera (the
+    arm's shadow). The turn stays free: the first, off-centre view may have taken a
+    near-symmetric object's other turn, which the centred views' tie-breaks put right.
     """
     prior = SearchPrior(
         xy_m=(float(last.position_m[0]), float(last.position_m[1])), radius_m=radius_m
