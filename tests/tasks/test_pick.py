@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from moc.errors import ConfigError
+from moc.errors import CollisionError, ConfigError
 from moc.geometry import Pose, crane_pose, crane_yaw
 from moc.model import GraspData, ObjectModel, read_model, write_model
 from moc.perception.registration import registered_frame
@@ -298,3 +298,58 @@ def test_an_unlearned_pick_takes_the_models_first_grasp_not_the_top_score() -> N
         grasps, estimates=(GraspEstimate(grasp_index=2, successes=2.0, failures=0.0, mean=0.9),)
     )
     assert best_grasp_index(SimpleNamespace(grasps=tried)) == 2
+
+
+class _TableHigherHere:
+    """The robot with the table 8 mm higher than it believes near one point: a lab arm's
+    joint errors put its hand lower there than where it picked (the simulator would refuse
+    the move as a collision; here the double refuses it first)."""
+
+    def __init__(self, robot: SimRobot, xy_m: tuple[float, float], floor_z_m: float) -> None:
+        self.inner, self.xy_m, self.floor_z_m = robot, xy_m, floor_z_m
+        self.refused: list[float] = []
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+    def move_hand(self, table_T_hand: Pose, *, speed: float = 1.0) -> None:
+        """SimRobot.move_hand, refused below floor_z_m within 10 cm of xy_m."""
+        z_m = float(table_T_hand.position_m[2])
+        if math.dist(table_T_hand.position_m[:2], self.xy_m) < 0.1 and z_m < self.floor_z_m:
+            self.refused.append(z_m)
+            raise CollisionError(f"move_hand to z {z_m:.3f} m would hit the table")
+        self.inner.move_hand(table_T_hand, speed=speed)
+
+
+@pytest.mark.slow
+def test_a_place_the_fingers_cannot_reach_is_put_down_a_little_higher(
+    scanned: tuple[SimRobot, ObjectModel],
+) -> None:
+    robot, model = scanned
+    robot.operator.place_object(BOX, x_m=0.04, y_m=-0.10, yaw_rad=0.6)
+    picked, servo = locate_and_pick(
+        robot,
+        model,
+        start_xy_m=(0.04, -0.10),
+        height_m=servo_height_m(robot, model),
+        grasp=axis_grasp(model),
+    )
+    assert servo is not None and picked.outcome == "success", picked.evidence
+    assert picked.table_T_grasp is not None
+    grasp_z_m = float(picked.table_T_grasp.position_m[2])
+    target = (-0.03, 0.12)
+    higher = _TableHigherHere(robot, target, floor_z_m=grasp_z_m + 0.008)
+    place(
+        higher,  # type: ignore[arg-type]
+        picked,
+        model=model,
+        servo_template_index=servo.registration.template_index,
+        x_m=target[0],
+        y_m=target[1],
+        yaw_rad=0.0,
+    )
+    # 2 and 6 mm up were refused, 12 mm was clear: put down there, not dropped from the lift.
+    assert [round(z - grasp_z_m, 3) for z in higher.refused] == [0.002, 0.006]
+    assert robot.workcell.held_object() is None
+    now = _true_registered(robot, model, servo.registration.template_index)
+    assert math.dist(now.position_m[:2], target) < 0.015

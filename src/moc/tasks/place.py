@@ -7,13 +7,16 @@ import math
 
 import numpy as np
 
-from moc.errors import ConfigError
+from moc.errors import CollisionError, ConfigError
 from moc.geometry import crane_pose, crane_yaw, wrap_angle
 from moc.model import ObjectModel
 from moc.perception.registration import planar_pose, registered_frame
 from moc.robot import Robot
 from moc.tasks.pick import PickConfig, PickResult, raised
 from moc.tasks.servo import ServoResult
+
+# Heights above the grasp height to put a held object down at, in turn (the first: 2 mm).
+PLACE_RAISES_M = (0.002, 0.006, 0.012, 0.02, 0.03)
 
 
 def place(
@@ -31,7 +34,9 @@ def place(
 
     The hand keeps the grasp it picked with: the object's registered frame goes to the target,
     so the hand goes to target · registered_T_hand, is lowered to the grasp height (plus 2 mm),
-    opens and withdraws straight up.
+    opens and withdraws straight up. Where the fingers would touch the table on the way down
+    (a lab arm's joint errors put the hand lower here than where it picked), it is lowered
+    to PLACE_RAISES_M higher in turn, the first one clear.
     """
     if not picked.success or picked.table_T_grasp is None or picked.table_T_model is None:
         raise ConfigError(f"place needs a successful pick; this one ended {picked.outcome!r}")
@@ -47,11 +52,19 @@ def place(
     goal = crane_pose(
         float(goal.position_m[0]),
         float(goal.position_m[1]),
-        float(picked.table_T_grasp.position_m[2]) + 0.002,
+        float(picked.table_T_grasp.position_m[2]),
         crane_yaw(goal),
     )
     robot.move_hand(raised(goal, cfg.lift_m))
-    robot.move_hand(goal, speed=0.5)
+    for dz_m in PLACE_RAISES_M:
+        try:
+            robot.move_hand(raised(goal, dz_m), speed=0.5)
+        except CollisionError:
+            continue
+        goal = raised(goal, dz_m)
+        break
+    else:
+        goal = raised(goal, cfg.lift_m)  # nowhere clear below: it drops from the lift
     robot.open_gripper()
     robot.move_hand(raised(goal, cfg.lift_m))
     return robot.clock.now_s - t0
