@@ -13,11 +13,12 @@ from numpy.typing import NDArray
 
 from moc.errors import ConfigError, LocalizationError
 from moc.geometry import Pose
-from moc.model import RegistrationCrop
+from moc.model import DepthData, RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     RegistrationConfig,
     SearchPrior,
+    footprint_weights,
     make_registration_crop,
 )
 from moc.perception.registration.prepare import fill_unseen
@@ -163,3 +164,42 @@ def test_a_prior_keeps_the_search_near_the_tracked_object() -> None:
         located(cfg, crop, image(rgb), prior=SearchPrior(xy_m=(1.0, 1.0)))
     with pytest.raises(ConfigError, match="radius_m"):
         SearchPrior(xy_m=(0.0, 0.0), radius_m=0.0)
+
+
+def box_depth(centre_xy_m: tuple[float, float], size_m: tuple[float, float]) -> DepthData:
+    """A 1 cm height map of a 3 cm tall box of size_m centred at centre_xy_m."""
+    cell_m = 0.01
+    xs = np.arange(-0.1, 0.1001, cell_m)
+    grid = np.zeros((len(xs), len(xs)), dtype=np.float32)
+    inside_x = np.abs(xs - centre_xy_m[0]) <= size_m[0] / 2
+    inside_y = np.abs(xs - centre_xy_m[1]) <= size_m[1] / 2
+    grid[np.ix_(inside_y, inside_x)] = 0.03
+    grid[0, 0] = 0.02  # a noise cell on the table, away from the box
+    return DepthData(heightmap_m=grid, cell_m=cell_m, origin_xy_m=(-0.1, -0.1))
+
+
+def test_the_height_maps_footprint_marks_the_objects_pixels_of_a_template() -> None:
+    crop, (x0_m, y0_m) = scan_crop(41, shadowed=False)
+    size_m = (60 * M_PER_PX, 40 * M_PER_PX)  # the patch, in metres on the table
+    mask = footprint_weights(crop, box_depth((x0_m, y0_m), size_m))
+    assert mask is not None and mask.shape == crop.rgb.shape[:2]
+    n = mask.shape[0]
+    # The patch fills the template's middle (a template pixel is 2 image pixels here).
+    assert mask[n // 2, n // 2] == 1.0 and mask[n // 2, n // 2 + 12] == 1.0
+    assert mask[5, 5] == 0.0 and mask[n // 2, n - 5] == 0.0  # table, and not the noise cell
+    assert footprint_weights(crop, box_depth((5.0, 5.0), size_m)) is None  # nothing raised
+
+
+def test_on_another_robots_table_only_the_objects_pixels_are_matched() -> None:
+    crop, (x0_m, y0_m) = scan_crop(51, shadowed=False)
+    mask = footprint_weights(crop, box_depth((x0_m, y0_m), (60 * M_PER_PX, 40 * M_PER_PX)))
+    # The second robot's table: a finer, darker, greyer grain than the scan's.
+    rng = np.random.default_rng(52)
+    grain = cv2.resize(rng.random((100, 160)).astype(np.float32), (640, 400))
+    rgb = np.clip(np.array([95.0, 90.0, 85.0]) * (0.6 + 0.8 * grain[..., None]), 0, 255)
+    rgb = rgb.astype(np.uint8)
+    put(rgb, object_patch(51), 300, 150)
+    want = table_xy(299.5, 149.5)
+    cfg = RegistrationConfig()
+    masked = Localizer(cfg).locate(image(rgb), [crop], object_masks=[mask])
+    assert math.dist((masked.x_m, masked.y_m), want) < 3 * M_PER_PX

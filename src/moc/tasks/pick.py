@@ -33,7 +33,7 @@ from moc.errors import (
 from moc.geometry import Pose, crane_pose, crane_yaw, wrap_angle
 from moc.model import GraspProposal, ObjectModel
 from moc.perception.grasps import object_frame, top_height_m
-from moc.perception.registration import registered_frame
+from moc.perception.registration import footprint_weights, registered_frame
 from moc.robot import Robot
 from moc.tasks.servo import ServoResult, servo_to_object
 from moc.types import Fingers
@@ -406,6 +406,13 @@ def servo_at_heights(
     plane as a point on the table would.
     """
     top = model.metadata.attributes.get("object_top_z_m")
+    # The templates' object pixels, from the height map: the scanning robot's table around
+    # the object would not match another robot's (registration.footprint).
+    masks = (
+        None
+        if model.depth is None
+        else [footprint_weights(crop, model.depth) for crop in model.registration]
+    )
     error: LocalizationError | None = None
     for height in heights_m:
         gate_m = start_gate_m(float(top) if isinstance(top, int | float) else None, height)
@@ -413,6 +420,7 @@ def servo_at_heights(
             return servo_to_object(
                 robot,
                 model.registration,
+                object_masks=masks,
                 start_xy_m=start_xy_m,
                 yaw_rad=0.0,
                 height_m=height,

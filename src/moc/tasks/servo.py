@@ -22,8 +22,10 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from moc.errors import ConfigError, LocalizationError
 from moc.geometry import FloatArray, Pose, crane_pose
@@ -31,6 +33,7 @@ from moc.model import CONTINUOUS_SYMMETRY, RegistrationCrop
 from moc.perception.registration import (
     Localizer,
     Registration,
+    RegistrationConfig,
     SearchPrior,
     centre_on_symmetry,
     confirm_symmetry,
@@ -185,6 +188,7 @@ def servo_to_object(
     first_min_score: float = 0.25,
     max_start_offset_m: float = 0.08,
     track_radius_m: float = 0.03,
+    object_masks: Sequence[NDArray[np.float32] | None] | None = None,
 ) -> ServoResult:
     """Servo the camera onto a registered object starting near start_xy_m.
 
@@ -199,8 +203,7 @@ def servo_to_object(
     seen (or too far off); UnreachableError: a view out of reach. Yaw is modulo symmetry.
     """
     _check_servo(max_iterations, tolerance_m, tolerance_rad, max_start_offset_m)
-    loc = localizer or Localizer()
-    index = loc.choose_template(templates, height_m)
+    loc, index = _localizer_for(localizer or Localizer(), templates, height_m, object_masks)
     template = templates[index]
     camera_z_m = table_z_m + template.height_m
     start_time_s = robot.clock.now_s
@@ -250,6 +253,35 @@ def servo_to_object(
         table_T_hand=hand,
         symmetry_order=template.rotational_symmetry,
     )
+
+
+def _localizer_for(
+    loc: Localizer,
+    templates: Sequence[RegistrationCrop],
+    height_m: float,
+    object_masks: Sequence[NDArray[np.float32] | None] | None,
+) -> tuple[Localizer, int]:
+    """The template for height_m and a localizer that matches its object pixels, if known."""
+    index = loc.choose_template(templates, height_m)
+    if object_masks is None:
+        return loc, index
+    if len(object_masks) != len(templates):
+        raise ConfigError(f"{len(object_masks)} object masks for {len(templates)} templates")
+    return _Masked(loc.config, object_masks[index]), index
+
+
+class _Masked(Localizer):
+    """A localizer that matches only the object's pixels of the one template it is given."""
+
+    def __init__(self, config: RegistrationConfig, mask: NDArray[np.float32] | None) -> None:
+        super().__init__(config)
+        self.mask = mask
+
+    def locate(  # type: ignore[override]
+        self, image: Image, templates: Sequence[RegistrationCrop], **kwargs: Any
+    ) -> Registration:
+        """Localizer.locate with this mask for every template given."""
+        return super().locate(image, templates, object_masks=[self.mask] * len(templates), **kwargs)
 
 
 def _tracked(

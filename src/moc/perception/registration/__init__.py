@@ -16,6 +16,7 @@ from moc.perception.registration.config import (
     TIE_CRITERIA,
     RegistrationConfig,
 )
+from moc.perception.registration.footprint import footprint_weights
 from moc.perception.registration.frames import (
     make_registration_crop,
     pixel_ray_table,
@@ -53,6 +54,7 @@ __all__ = [
     "centre_on_symmetry",
     "confirm_symmetry",
     "detect_rotational_symmetry",
+    "footprint_weights",
     "make_registration_crop",
     "object_cut_fraction",
     "pixel_ray_table",

@@ -136,13 +136,14 @@ class Localizer:
         table_z_m: float = 0.0,
         min_score: float | None = None,
         prior: SearchPrior | None = None,
+        object_masks: Sequence[NDArray[np.float32] | None] | None = None,
     ) -> Registration:
         """The registered frame's current pose, from the template of the closest height.
 
-        With a prior (a tracker's: where the object was a view ago), only matches near it
-        are searched (moc.perception.registration.prior). Raises
-        LocalizationError when the best correlation is below min_score (default
-        config.min_score): the object is not in view (or not near the prior).
+        With a prior (a tracker's), only matches near it are searched (registration.prior);
+        object_masks (one per template, registration.footprint) say which template pixels
+        are the object, else the template's own proposals do. LocalizationError when the
+        best correlation is below min_score (default config.min_score): not in view.
         """
         cfg = self.config
         threshold = cfg.min_score if min_score is None else min_score
@@ -166,7 +167,8 @@ class Localizer:
             raise DataError(f"registration templates must be square, got {tpl.shape[:2]}")
         self._weights = None
         if cfg.suppress_static:
-            self._weights = self._static_weights(image, crop, table_z_m)
+            own = object_masks[index] if object_masks is not None else object_weights(crop)
+            self._weights = self._static_weights(image, crop, table_z_m, own)
         work_shape = work_rgb.shape
         x0 = y0 = 0
         if prior is not None:
@@ -185,14 +187,17 @@ class Localizer:
         return _registration(image, work_shape[:2], best, index, crop, table_z_m)
 
     def _static_weights(
-        self, image: Image, crop: RegistrationCrop, table_z_m: float
+        self,
+        image: Image,
+        crop: RegistrationCrop,
+        table_z_m: float,
+        own: NDArray[np.float32] | None,
     ) -> NDArray[np.float32] | None:
         """The template's weights with static table masked out, or None to use every pixel."""
         # Only the object's own pixels (where the template shows it) that changed: the
         # table around it, unchanged or out of view now, would otherwise let a template
         # that is mostly table find the same table texture somewhere else.
         moving = moving_weights(image, crop, table_z_m, self.config)
-        own = object_weights(crop)
         if moving is not None and own is not None:
             both = moving * own
             return both if float(both.mean()) >= 0.03 else own
