@@ -108,6 +108,9 @@ def assemble(
 
     ablation = ablation_summary(ok)
     summary = {
+        # SimConfig()'s world: this benchmark does not run the lab profile yet.
+        "profile": SimConfig().realism,
+        "command": "benchmarks/localization.py " + " ".join(sys.argv[1:]),
         "objects": len(names),
         "placements": len(rows),
         "failures": len(fails),

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import map_coordinates
 
 from moc.errors import ConfigError
 from moc.model import DepthData, GraspProposal
@@ -64,17 +65,12 @@ def _sample(
     grid: NDArray[np.float32], depth: DepthData, x_m: NDArray[np.float64], y_m: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """The grid bilinearly interpolated at table points (any shape); -inf outside the map."""
-    rows, cols = grid.shape
-    c = (x_m - depth.origin_xy_m[0]) / depth.cell_m
-    r = (y_m - depth.origin_xy_m[1]) / depth.cell_m
-    inside = (c >= 0) & (c <= cols - 1) & (r >= 0) & (r <= rows - 1)
-    c0 = np.clip(np.floor(c).astype(int), 0, max(cols - 2, 0))
-    r0 = np.clip(np.floor(r).astype(int), 0, max(rows - 2, 0))
-    c1, r1 = np.minimum(c0 + 1, cols - 1), np.minimum(r0 + 1, rows - 1)
-    fc, fr = np.clip(c - c0, 0.0, 1.0), np.clip(r - r0, 0.0, 1.0)
-    top = grid[r0, c0] * (1 - fc) + grid[r0, c1] * fc
-    bottom = grid[r1, c0] * (1 - fc) + grid[r1, c1] * fc
-    return np.where(inside, top * (1 - fr) + bottom * fr, -np.inf)
+    cols_f = (x_m - depth.origin_xy_m[0]) / depth.cell_m
+    rows_f = (y_m - depth.origin_xy_m[1]) / depth.cell_m
+    inside = (cols_f >= 0) & (cols_f <= grid.shape[1] - 1)
+    inside &= (rows_f >= 0) & (rows_f <= grid.shape[0] - 1)
+    values = map_coordinates(grid.astype(np.float64), [rows_f, cols_f], order=1, mode="nearest")
+    return np.where(inside, values, -np.inf)
 
 
 def _contacts(solid: NDArray[np.bool_], t_m: NDArray[np.float64]) -> tuple[float, float] | None:

@@ -47,6 +47,7 @@ __all__ = [
     "fitting_proposals",
     "grasp_filters",
     "grasp_scores",
+    "object_cells",
     "object_frame",
     "propose_grasps",
     "top_height_m",
@@ -159,6 +160,14 @@ def largest_patch(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return np.asarray(labels == int(np.argmax(sizes)))
 
 
+def object_cells(grid_m: NDArray[np.floating], min_height_m: float) -> NDArray[np.bool_]:
+    """The object's cells of a height map (H, W): the largest patch above min_height_m."""
+    grid = np.asarray(grid_m, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        above = np.isfinite(grid) & (grid > min_height_m)
+    return largest_patch(above)
+
+
 def object_frame(
     heightmap: HeightMap | DepthData, *, config: GraspConfig | None = None, fine: bool = False
 ) -> ObjectFrame:
@@ -175,9 +184,7 @@ def object_frame(
         cell_m, origin = heightmap.fine_cell_m, heightmap.fine_origin_xy_m
     else:
         grid, cell_m, origin = _grid(heightmap)
-    with np.errstate(invalid="ignore"):
-        above = np.isfinite(grid) & (grid > cfg.min_object_height_m)
-    rows, cols = np.nonzero(largest_patch(above))
+    rows, cols = np.nonzero(object_cells(grid, cfg.min_object_height_m))
     if rows.size == 0:
         raise NoObjectError(
             f"the {grid.shape[0]}x{grid.shape[1]} height map has no cell higher than "

@@ -6,8 +6,6 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
-import numpy as np
-
 from moc.errors import ConfigError, NoGraspError
 from moc.model import DepthData, GraspData, GraspProposal, ObjectModel
 from moc.perception.grasp_quality import grasp_quality
@@ -15,7 +13,7 @@ from moc.perception.grasps import (
     GraspConfig,
     finger_clearance_m,
     fitting_proposals,
-    largest_patch,
+    object_cells,
     object_frame,
     top_height_m,
 )
@@ -97,12 +95,8 @@ def _object_top_m(depth: DepthData) -> float:
 
     One noise spike on the table is not the object's top.
     """
-    grid = np.asarray(depth.heightmap_m, dtype=np.float32)
-    with np.errstate(invalid="ignore"):
-        raised = np.isfinite(grid) & (grid > GraspConfig().min_object_height_m)
-    if not raised.any():
-        return 0.0
-    return float(grid[largest_patch(raised)].max())
+    cells = object_cells(depth.heightmap_m, GraspConfig().min_object_height_m)
+    return float(depth.heightmap_m[cells].max()) if cells.any() else 0.0
 
 
 def fit_fingers(

@@ -266,8 +266,8 @@ class Localizer:
         self, small_img: NDArray[np.float32], small_tpl: NDArray[np.float32]
     ) -> list[Candidate]:
         """The best match of each coarse rotation, in working (full-resolution) pixels."""
-        results: list[Candidate] = []
         cfg = self.config
+        results: list[Candidate] = []
         for k in range(cfg.coarse_rotations):
             angle = 2.0 * math.pi * k / cfg.coarse_rotations
             res, side = self._match(small_img, small_tpl, angle, 1.0)

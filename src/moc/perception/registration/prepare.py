@@ -204,7 +204,12 @@ def object_weights(crop: RegistrationCrop) -> NDArray[np.float32] | None:
     The object is the proposals' mask, dilated 5 px; None when the mask is not trusted or
     leaves too little or too much of the disc.
     """
-    mask = object_mask(crop.rgb, dilate_px=5)
+    return trusted_weights(object_mask(crop.rgb, dilate_px=5))
+
+
+def trusted_weights(mask: NDArray[np.bool_] | NDArray[np.uint8]) -> NDArray[np.float32] | None:
+    """An object mask (n, n) of a template as weights, or None when it covers too little
+    (under 3 %) or too much (over 90 %) of the template's disc to be the object."""
     n = mask.shape[0]
     inside = circle_mask(n if n % 2 else n - 1) > 0
     share = float(np.count_nonzero(mask[: inside.shape[0], : inside.shape[1]] & inside))
