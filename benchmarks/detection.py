@@ -94,6 +94,7 @@ def make_summary(
 
     full = per_n[plan.full_n]
     summary = {
+        "profile": "ideal",  # views rendered in the ideal workcell (detection_parts.views)
         "top1_n10": per_n[10]["top1"],
         "top1_n100": at(100, "top1"),
         "top1_n1000": at(1000, "top1"),

@@ -87,7 +87,8 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
     t0 = time.perf_counter()
     out: dict[str, Any] = {"object": name, "index": index}
     with tempfile.TemporaryDirectory() as cache:
-        station = open_station("sim", config=SimConfig(seed=seed, cache_dir=cache))
+        # The ideal world only (issue 18 re-measures it in the lab one): pinned.
+        station = open_station("sim", config=SimConfig(realism="ideal", seed=seed, cache_dir=cache))
         robot: Any = station.robot  # the SimRobot: its workcell is the truth of each try
         try:
             scan = scan_object(
@@ -311,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     per_object = [object_summary(r) for r in ok]
     labels = [t for r in ok for t in every_try(r)]
     by_algorithm = {name: algorithm_summary(per_object, name) for name in ALGORITHMS}
-    summary = make_summary(args, rows, per_object, by_algorithm, labels)
+    summary = {"profile": "ideal", **make_summary(args, rows, per_object, by_algorithm, labels)}
     result = {
         "summary": summary,
         "by_algorithm": by_algorithm,

@@ -60,12 +60,15 @@ from moc.sim.config import SimConfig
 from moc.sim.robot import SimRobot
 
 RESULTS = results_path("localization")
+# The world it measures: the ideal one only, pinned (issue 18 re-measures it in the lab one).
+PROFILE = "ideal"
 
 
 def run(args: argparse.Namespace) -> dict[str, object]:
     """Run the benchmark; returns the results document."""
     rng = np.random.default_rng(args.seed)
-    robot = SimRobot(SimConfig(seed=args.seed, cache_dir=args.cache_dir))
+    # The ideal world only (issue 18 re-measures it in the lab one): pinned, not the default.
+    robot = SimRobot(SimConfig(realism=PROFILE, seed=args.seed, cache_dir=args.cache_dir))
     names = select(objects(args.quick, args.seed), args.objects)
     placements = 3 if args.quick else args.placements
     localizers = {k: Localizer(c) for k, c in ABLATIONS.items()}
@@ -108,8 +111,7 @@ def assemble(
 
     ablation = ablation_summary(ok)
     summary = {
-        # SimConfig()'s world: this benchmark does not run the lab profile yet.
-        "profile": SimConfig().realism,
+        "profile": PROFILE,
         "command": "benchmarks/localization.py " + " ".join(sys.argv[1:]),
         "objects": len(names),
         "placements": len(rows),

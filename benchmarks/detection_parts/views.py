@@ -31,7 +31,9 @@ def _worker_init(crop: str) -> None:
     from moc.sim.config import SimConfig
     from moc.sim.workcell import Workcell
 
-    _STATE["cell"] = Workcell(SimConfig())
+    # The ideal world only (its views are rendered by the workcell, without the wrist
+    # camera's lab errors; issue 18 re-measures it in the lab world): pinned.
+    _STATE["cell"] = Workcell(SimConfig(realism="ideal"))
     _STATE["detector"] = Detector()
     _STATE["crop"] = crop
 

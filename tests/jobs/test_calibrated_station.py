@@ -29,7 +29,7 @@ def _calibration(robot_id: str, camera: CameraCalibration | None) -> Calibration
 
 
 def test_a_job_sees_through_the_cached_camera_and_goes_on_without_one(tmp_path: Path) -> None:
-    with open_sim_station(config=SimConfig(cache_dir=str(tmp_path))) as station:
+    with open_sim_station(config=SimConfig(realism="ideal", cache_dir=str(tmp_path))) as station:
         identity = station.robot.identity
         # No calibration cached yet: the robot as it is.
         assert calibrated_station(station, tmp_path).robot is station.robot

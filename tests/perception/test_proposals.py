@@ -96,7 +96,7 @@ def assert_fits(box: BoundingBox, truth: Box, what: str) -> None:
 
 @pytest.fixture(scope="module")
 def workcell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Workcell]:
-    wc = Workcell(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    wc = Workcell(SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
     yield wc
     wc.close()
 
@@ -150,7 +150,11 @@ def test_one_object_gives_one_box_around_its_footprint(
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_bare_table_has_no_object(tmp_path_factory: pytest.TempPathFactory, seed: int) -> None:
-    wc = Workcell(SimConfig(cache_dir=str(tmp_path_factory.mktemp("tex")), table_texture_seed=seed))
+    wc = Workcell(
+        SimConfig(
+            realism="ideal", cache_dir=str(tmp_path_factory.mktemp("tex")), table_texture_seed=seed
+        )
+    )
     try:
         calibration = wc.render(camera_down(0.0, 0.0, CAMERA_Z_M, 0.0), show_robot=False)
         level = calibrate_reference_level(calibration)

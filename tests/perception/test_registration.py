@@ -30,7 +30,9 @@ def scanned(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Iterator[tuple[SimRobot, list[RegistrationCrop], Pose]]:
     """A robot with a mug scanned at two heights: (robot, crops, scan-time object pose)."""
-    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    robot = SimRobot(
+        SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("moc_cache")))
+    )
     robot.operator.place_object("ycb:025_mug", x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
     crops = capture_registration_crops(
         robot,
@@ -57,7 +59,7 @@ def test_crop_geometry_and_registered_frame(
     low = crops[0]
     assert low.rgb.shape == (100, 100, 3)
     assert low.height_m == pytest.approx(0.255, abs=2e-3)
-    fx = 0.5 * 400 / math.tan(math.radians(SimConfig().camera_fovy_deg) / 2)
+    fx = 0.5 * 400 / math.tan(math.radians(SimConfig(realism="ideal").camera_fovy_deg) / 2)
     assert low.m_per_px == pytest.approx(2 * low.height_m / fx, rel=1e-6)
     x, y, theta = _planar(registered_frame(low))
     assert (x, y) == pytest.approx(SCAN_XY_M, abs=1e-4)

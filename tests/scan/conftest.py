@@ -18,7 +18,7 @@ def scan_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 @pytest.fixture()
 def robot(scan_cache_dir: str) -> Iterator[SimRobot]:
-    """A fresh simulated robot at home, gripper open, no objects."""
-    sim = SimRobot(SimConfig(cache_dir=scan_cache_dir))
+    """A fresh ideal-world robot at home, gripper open, no objects (exact mechanics)."""
+    sim = SimRobot(SimConfig(realism="ideal", cache_dir=scan_cache_dir))
     yield sim
     sim.workcell.close()

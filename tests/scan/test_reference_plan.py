@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +105,10 @@ class _CountingRobot(SimRobot):
         self.calls.append((self.clock.phase, "camera", 0.0, self.hand_pose()))
         return super().camera()
 
+    def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
+        self.calls.append((self.clock.phase, "spin", speed, waypoints[-1]))
+        return super().sweep_camera(waypoints, speed=speed)
+
     def counts(self, phase: str) -> Counter[str]:
         """How many moves, sweeps and captures a phase made."""
         return Counter(kind for p, kind, _, _ in self.calls if p == phase)
@@ -112,7 +117,7 @@ class _CountingRobot(SimRobot):
 def _scan(
     plan: str, kind: str, cache: Path, time_model: TimeModel
 ) -> tuple[_CountingRobot, ScanData]:
-    robot = _CountingRobot(SimConfig(cache_dir=str(cache)), time_model)
+    robot = _CountingRobot(SimConfig(realism="ideal", cache_dir=str(cache)), time_model)
     config = ScanConfig(plan=plan, reference=SMALL_REFERENCE, crops=SMALL_MOC_CROPS)
     try:
         data = run_scan(
@@ -157,10 +162,13 @@ def test_both_plans_are_charged_by_the_same_time_model(scan_cache_dir: str) -> N
     """Doubling the settle time adds one settle per crop stop to both plans' crop phase."""
     base = TimeModel()
     slow = TimeModel(settle_time_s=2 * base.settle_time_s)
-    for plan in ("moc", "reference"):
+    for plan, kind, count in (("moc", "spin", 9), ("reference", "move", 18)):
         robot, fast_data = _scan(plan, "minimal", Path(scan_cache_dir), base)
         _, slow_data = _scan(plan, "minimal", Path(scan_cache_dir), slow)
-        stops = robot.counts("crops")["move"]
-        assert stops == len(fast_data.crops) == 18
+        # moc's plan stops once per position (one spin through its gears), the reference
+        # once per crop.
+        stops = robot.counts("crops")[kind]
+        assert stops == count and len(fast_data.crops) == 18
+        assert sum(robot.counts("crops").values()) == stops + (kind == "move") * stops
         added = slow_data.phases["crops"].robot_time_s - fast_data.phases["crops"].robot_time_s
         assert added == pytest.approx(stops * base.settle_time_s, rel=1e-6), plan

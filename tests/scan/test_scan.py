@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,11 +11,19 @@ import mujoco
 import numpy as np
 import pytest
 
+from moc.errors import ConfigError
 from moc.model import read_model, validate_model, write_model
 from moc.perception.heightmap import accumulate_heightmap
 from moc.scan.basic import scan_object
 from moc.scan.data import ScanResult
-from moc.scan.plan import CropPlanConfig, RasterConfig, plan_crop_views, plan_raster_lines
+from moc.scan.plan import (
+    YAW_MARGIN_RAD,
+    CropPlanConfig,
+    RasterConfig,
+    gear_yaws,
+    plan_crop_views,
+    plan_raster_lines,
+)
 from moc.sim import baxter
 from moc.sim.config import SimConfig
 from moc.sim.objects import VISUAL_GROUP
@@ -57,7 +66,7 @@ def basic_scan(
 ) -> Iterator[tuple[SimRobot, ScanResult, list[tuple[str, int, int]]]]:
     """One basic scan of the mug, shared by the tests below (the scan is the slow part)."""
     cache = tmp_path_factory.mktemp("scan_cache")
-    robot = SimRobot(SimConfig(cache_dir=str(cache)))
+    robot = SimRobot(SimConfig(realism="ideal", cache_dir=str(cache)))
     events: list[tuple[str, int, int]] = []
     result = scan_object(
         robot,
@@ -165,7 +174,7 @@ def test_basic_scan_times_and_written_model(
 
 @pytest.mark.slow
 def test_minimal_scan_has_no_depth(tmp_path: Path, scan_cache_dir: str) -> None:
-    robot = SimRobot(SimConfig(cache_dir=scan_cache_dir, seed=1))
+    robot = SimRobot(SimConfig(realism="ideal", cache_dir=scan_cache_dir, seed=1))
     try:
         result = scan_object(
             robot,
@@ -207,6 +216,21 @@ def test_crop_plan_covers_gears_and_stays_close() -> None:
     assert max(hops) < 0.05
     other = plan_crop_views((0.0, 0.0), cfg, np.random.default_rng(1))
     assert [v.yaw_rad for v in other] != [v.yaw_rad for v in views]
+
+
+def test_gears_stay_inside_the_wrists_reach() -> None:
+    # A reach of ±175° about 84° (this arm's last joint at a crane pose): every spin fits.
+    reach = (math.radians(84.0 - 175.0), math.radians(84.0 + 175.0))
+    views = plan_crop_views((0.0, 0.0), CropPlanConfig(), np.random.default_rng(0), reach)
+    yaws = np.array([v.yaw_rad for v in views])
+    assert yaws.min() >= reach[0] + YAW_MARGIN_RAD - 1e-12
+    assert yaws.max() <= reach[1] - YAW_MARGIN_RAD + 1e-12
+    # Still a turn of gears about the reach's middle, one per 45° slot.
+    spin = sorted(gear_yaws(8, 0.0, np.random.default_rng(0), reach))
+    assert np.diff(spin) == pytest.approx([math.radians(45.0)] * 7)
+    assert np.mean(spin) == pytest.approx(math.radians(84.0))
+    with pytest.raises(ConfigError, match="spin_speed"):
+        CropPlanConfig(spin_speed=0.0)
 
 
 def test_raster_lines_cross_every_cell_row() -> None:

@@ -19,8 +19,9 @@ def sim_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 @pytest.fixture()
 def sim_config(sim_cache_dir: str) -> SimConfig:
-    """Default simulator settings with the texture cached in the session folder."""
-    return SimConfig(cache_dir=sim_cache_dir)
+    """The ideal world's settings (exact mechanics; the lab tests ask for realism="lab"),
+    with the texture cached in the session folder."""
+    return SimConfig(realism="ideal", cache_dir=sim_cache_dir)
 
 
 @pytest.fixture()
@@ -29,3 +30,18 @@ def robot(sim_config: SimConfig) -> Iterator[SimRobot]:
     sim = SimRobot(sim_config)
     yield sim
     sim.workcell.close()
+
+
+@pytest.fixture()
+def make_robot(sim_cache_dir: str) -> Iterator[object]:
+    """A factory of robots (closed at the end) for several profiles in one test."""
+    made: list[SimRobot] = []
+
+    def make(**options: object) -> SimRobot:
+        robot = SimRobot(SimConfig(cache_dir=sim_cache_dir, **options))  # type: ignore[arg-type]
+        made.append(robot)
+        return robot
+
+    yield make
+    for robot in made:
+        robot.close()

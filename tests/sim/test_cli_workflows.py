@@ -12,6 +12,10 @@ from moc.cli import main
 from moc.model import read_model
 from moc.server.local import free_port, stop_local_server
 
+# The ideal world for the scan, detect and localize checks: exact tolerances (the demo test
+# below runs the default lab world).
+IDEAL = ["--robot-option", "realism=ideal"]
+
 SCAN_KEYS = {
     "model",
     "kind",
@@ -53,6 +57,7 @@ def mug_model(cache_env: Path, tmp_path_factory: pytest.TempPathFactory) -> tupl
                     "--out",
                     str(out),
                     "--json",
+                    *IDEAL,
                 ]
             )
     finally:
@@ -90,7 +95,7 @@ def test_detect_finds_the_scanned_object(
     mug_model: tuple[Path, dict], capsys: pytest.CaptureFixture[str]
 ) -> None:
     out, _ = mug_model
-    assert main(["detect", "--model", str(out), "--seed", "3", "--json"]) == 0
+    assert main(["detect", "--model", str(out), "--seed", "3", "--json", *IDEAL]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["detected"] == 1
     (found,) = result["detections"]
@@ -103,7 +108,7 @@ def test_localize_recovers_the_pose(
     mug_model: tuple[Path, dict], capsys: pytest.CaptureFixture[str]
 ) -> None:
     out, _ = mug_model
-    assert main(["localize", "--model", str(out), "--seed", "4", "--json"]) == 0
+    assert main(["localize", "--model", str(out), "--seed", "4", "--json", *IDEAL]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["truth_pos_err_mm"] < 3.0
     assert result["truth_yaw_err_deg"] < 3.0

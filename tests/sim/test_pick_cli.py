@@ -15,10 +15,14 @@ from moc.model import read_model
 PICK_KEYS = {"success", "attempts", "robot_time_s", "human_time_s", "grasp"}
 
 
+# The ideal world: these check the commands' bookkeeping against an exact servo and operator.
+IDEAL = ["--robot-option", "realism=ideal"]
+
+
 def _json(argv: list[str]) -> tuple[int, dict]:
     buffer = StringIO()
     with redirect_stdout(buffer):
-        code = main(argv)
+        code = main([*argv, *IDEAL])
     return code, json.loads(buffer.getvalue())
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -20,25 +19,9 @@ from moc.sim.realism import (
     Realism,
     draw_imperfections,
 )
-from moc.sim.robot import SimRobot
 from moc.sim.truth import SimTruth
 
 LOOK = crane_pose(0.05, 0.0, 0.30, 0.2)
-
-
-@pytest.fixture()
-def make_robot(sim_cache_dir: str) -> Iterator[object]:
-    """A factory of robots (closed at the end) for several profiles in one test."""
-    made: list[SimRobot] = []
-
-    def make(**options: object) -> SimRobot:
-        robot = SimRobot(SimConfig(cache_dir=sim_cache_dir, **options))  # type: ignore[arg-type]
-        made.append(robot)
-        return robot
-
-    yield make
-    for robot in made:
-        robot.close()
 
 
 def _mm(a: Pose, b: Pose) -> float:

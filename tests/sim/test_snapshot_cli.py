@@ -23,9 +23,10 @@ def test_snapshot_writes_the_wrist_image_over_the_object(
     assert image is not None and image.shape == (400, 640, 3)
     assert summary["image"] == str(out.resolve())
     assert summary["robot_time_s"] > 0 and summary["human_time_s"] > 0
-    # The hand went where the operator put the object: the mug is under the image centre.
+    # The operator (the default lab one: within 2.5 cm of the spot) put the mug near
+    # where it was asked to.
     truth = np.array(summary["object_xyz_m_truth"][:2])
-    assert np.linalg.norm(truth - np.array([0.03, -0.03])) < 0.01
+    assert np.linalg.norm(truth - np.array([0.03, -0.03])) < 0.03
     assert not list(out.parent.glob(".*.tmp")), "no temporary files left behind"
 
 

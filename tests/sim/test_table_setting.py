@@ -126,6 +126,8 @@ def test_minimal_scans_give_no_grasps_so_the_table_is_scored_as_it_was_left(
                 "--out",
                 str(tmp_path),
                 "--json",
+                "--robot-option",
+                "realism=ideal",
             ]
         )
     assert code == 0
@@ -135,7 +137,8 @@ def test_minimal_scans_give_no_grasps_so_the_table_is_scored_as_it_was_left(
     for row in result["objects"]:
         assert row["outcome"].startswith("no_grasp")
         assert row["final_xy_m_truth"] == pytest.approx(row["start_xy_m_truth"], abs=0.005)
-        assert row["detected_as"] == [row["role"]]
+        # Seen as itself (a second region of what appeared, left unassigned, may be None).
+        assert set(row["detected_as"]) - {None} == {row["role"]}
     assert result["score"] == result["untouched_score"]
     _check_scored_from_final_poses(result)
     assert set(result["failures"]) == {"no_grasp"}
@@ -146,7 +149,9 @@ def test_minimal_scans_give_no_grasps_so_the_table_is_scored_as_it_was_left(
 
 @pytest.mark.slow
 def test_basic_scans_set_the_fork_and_the_mug_in_their_goals(tmp_path: Path) -> None:
-    result = table_setting_job(seed=0, roles=("fork", "mug"), out_dir=tmp_path).to_dict()
+    result = table_setting_job(
+        seed=0, roles=("fork", "mug"), out_dir=tmp_path, robot_options={"realism": "ideal"}
+    ).to_dict()
     _check_scored_from_final_poses(result)
     by_role = {row["role"]: row for row in result["objects"]}
     for role in ("fork", "mug"):
@@ -158,3 +163,21 @@ def test_basic_scans_set_the_fork_and_the_mug_in_their_goals(tmp_path: Path) -> 
     assert result["score"] == 6 > result["untouched_score"]
     assert result["set_robot_time_s"] > 0 and result["human_time_s"] > 0
     assert Path(result["picture"]).is_file()
+
+
+@pytest.mark.slow
+def test_a_lab_robot_finds_what_the_operator_scattered_on_its_table(tmp_path: Path) -> None:
+    """The lab world: the set phase looks through the camera the scans calibrated and
+    proposes what appeared since it saw the area empty (before both, lab robot 8 found
+    neither the mug nor the bowl here and scored 6 of 9)."""
+    result = table_setting_job(
+        seed=8,
+        roles=("fork", "mug", "bowl"),
+        out_dir=tmp_path,
+        robot_options={"realism": "lab", "robot_seed": "8"},
+    ).to_dict()
+    _check_scored_from_final_poses(result)
+    for row in result["objects"]:
+        assert row["role"] in row["detected_as"], row
+        assert row["outcome"] != "not_detected", row
+    assert result["score"] >= 6 > result["untouched_score"]

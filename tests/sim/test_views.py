@@ -18,7 +18,7 @@ from moc.sim.workcell import Workcell
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Workcell]:
-    wc = Workcell(SimConfig(cache_dir=str(tmp_path_factory.mktemp("views_cache"))))
+    wc = Workcell(SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("views_cache"))))
     yield wc
     wc.close()
 

@@ -124,7 +124,7 @@ def test_range_over_table_and_box_matches_ground_truth(robot: SimRobot) -> None:
 
 
 def test_range_ignores_fingers_and_reports_none_out_of_range(sim_cache_dir: str) -> None:
-    robot = SimRobot(SimConfig(cache_dir=sim_cache_dir, range_noise_sigma_m=0.0))
+    robot = SimRobot(SimConfig(realism="ideal", cache_dir=sim_cache_dir, range_noise_sigma_m=0.0))
     robot.move_hand(crane_pose(0.0, 0.0, 0.10, 0.0))
     expected = 0.10 - baxter.hand_T_range.position_m[2]
     open_reading = robot.range_m()

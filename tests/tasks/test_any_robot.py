@@ -4,7 +4,7 @@ a second Robot that is not a SimRobot, registered as its own backend, with no tr
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +80,12 @@ class ForwardingRobot(Closes):
     def camera(self) -> Image:
         return self._inner.camera()
 
+    def crane_yaw_range_rad(self, table_T_hand: Pose) -> tuple[float, float]:
+        return self._inner.crane_yaw_range_rad(table_T_hand)
+
+    def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
+        return self._inner.sweep_camera(waypoints, speed=speed)
+
     def range_m(self) -> float | None:
         return self._inner.range_m()
 
@@ -128,7 +134,7 @@ def backend(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     cache = str(tmp_path_factory.mktemp("forwarding_cache"))
 
     def open_forwarding(*, seed: int = 0, **_: Any) -> Station:
-        inner = SimRobot(SimConfig(seed=seed, cache_dir=cache))
+        inner = SimRobot(SimConfig(realism="ideal", seed=seed, cache_dir=cache))
         OPENED.append(inner)
         return Station(
             backend="forwarding",

@@ -65,7 +65,9 @@ def test_second_look_points_skip_covered_and_repeated_points() -> None:
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SimRobot, Detector]]:
     """A robot whose detector knows both objects, the mug cut by the planned view's border."""
-    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("scene_cache"))))
+    robot = SimRobot(
+        SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("scene_cache")))
+    )
     cell = robot.workcell
     rng = np.random.default_rng(0)
     detector = Detector()
@@ -158,7 +160,7 @@ def test_model_cache_is_reused_only_when_every_part_setting_matches() -> None:
     words[:, 7] = 3.0
     colours = np.ones((2, detector.config.colour_bins**2), dtype=np.float32)
     lengths = np.full((2, 2), 0.05, dtype=np.float32)
-    cfg = SimConfig()
+    cfg = SimConfig(realism="ideal")
     intrinsics = CameraIntrinsics.from_fovy(
         cfg.image_width_px, cfg.image_height_px, cfg.camera_fovy_deg
     )

@@ -49,7 +49,9 @@ def _registration_crops(robot: SimRobot, name: str) -> list[RegistrationCrop]:
 def test_servo_converges_on_moved_object(
     tmp_path_factory: pytest.TempPathFactory, name: str, x_m: float, y_m: float, yaw_deg: float
 ) -> None:
-    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    robot = SimRobot(
+        SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("moc_cache")))
+    )
     try:
         crops = _registration_crops(robot, name)
         instance = robot.operator.instance(name)
@@ -78,7 +80,9 @@ def test_servo_converges_on_moved_object(
 
 
 def test_servo_rejects_bad_arguments(tmp_path_factory: pytest.TempPathFactory) -> None:
-    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    robot = SimRobot(
+        SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("moc_cache")))
+    )
     try:
         with pytest.raises(ConfigError, match="max_iterations"):
             servo_to_object(
@@ -96,7 +100,9 @@ def test_servo_template_shows_a_mugs_handle_and_gets_its_yaw(
 ) -> None:
     """A wide procedural mug: its lowest template is the rim alone (the handle is outside),
     which matches at any turn; the servo template shows the whole mug, handle included."""
-    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    robot = SimRobot(
+        SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("moc_cache")))
+    )
     name = "proc:7"
     try:
         crops = _registration_crops(robot, name)
@@ -126,7 +132,9 @@ def test_servo_does_not_follow_a_match_far_from_the_start(
 ) -> None:
     """The start point is where the object was detected: a match 10 cm away (here the real
     mug, as a false match on other things would be) is refused rather than flown to."""
-    robot = SimRobot(SimConfig(cache_dir=str(tmp_path_factory.mktemp("moc_cache"))))
+    robot = SimRobot(
+        SimConfig(realism="ideal", cache_dir=str(tmp_path_factory.mktemp("moc_cache")))
+    )
     name = "ycb:025_mug"
     try:
         crops = _registration_crops(robot, name)

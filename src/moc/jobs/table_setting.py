@@ -4,11 +4,12 @@ built by name (the simulated workcell by default).
 1. Scans: the operator puts each object down on the scan mark in its standard orientation
    (moc.tasks.table_setting.SCAN_YAW_RAD, within a few degrees), the robot scans it, and the
    operator takes it away again. The robot calibrates once (in the first scan).
-2. The operator puts all of them down at random poses in SETTING_AREA, their footprints
+2. The robot, seeing through the camera it calibrated, looks at the empty setting area;
+   the operator puts all of them down at random poses in SETTING_AREA, their footprints
    (bounding boxes) apart by at least moc.jobs.layouts.PLACEMENT_GAP_M.
-3. The robot sets the table (moc.tasks.setting_run.set_table): it detects the objects with
-   a detector made of all six models, gives each detection one role, and sets each object
-   in turn.
+3. The robot sets the table (moc.tasks.setting_run.set_table): it detects what appeared
+   since with a detector made of all six models, gives each detection one role, and sets
+   each object in turn.
 4. The score comes from the backend's truth (read only here, after the robot decided): each
    object's centre (body origin: the middle of its bounding box's bottom face) and yaw.
 """
@@ -26,16 +27,16 @@ from typing import Any
 import numpy as np
 
 from moc.errors import ConfigError
-from moc.jobs.common import ProgressCallback, Report
+from moc.jobs.common import ProgressCallback, Report, calibrated_station
 from moc.jobs.layouts import random_layout
 from moc.jobs.setting_report import failures, nearest_role, picture, true_pose
 from moc.model import ObjectModel
 from moc.robot import DEFAULT_BACKEND, Station, TruthReader, open_station
 from moc.scan.basic import scan_object
 from moc.scan.data import ScanConfig
-from moc.tasks.scene import Detection
+from moc.tasks.scene import Detection, survey_bare_table
 from moc.tasks.setting_one import Handled
-from moc.tasks.setting_run import SettingRun, set_table
+from moc.tasks.setting_run import SettingRun, set_table, setting_views
 from moc.tasks.table_setting import (
     PLACE_SETTING,
     SCAN_YAW_RAD,
@@ -97,8 +98,10 @@ def _scan_all(
     seed: int,
     scan_kind: str,
     progress: ProgressCallback | None,
-) -> tuple[dict[str, ObjectModel], list[dict[str, object]]]:
-    """Scan each goal's object in its standard orientation; the models and one row each."""
+) -> tuple[Station, dict[str, ObjectModel], list[dict[str, object]]]:
+    """Scan each goal's object in its standard orientation: the station seen through the
+    camera the first scan calibrated (the models were built from its views), the models,
+    and one row each."""
     robot, operator = station.robot, station.operator
     scans: dict[str, ObjectModel] = {}
     rows: list[dict[str, object]] = []
@@ -132,7 +135,8 @@ def _scan_all(
             )
             if progress is not None:
                 progress("scan", k + 1, len(goals))
-    return scans, rows
+        seen = calibrated_station(station, cal_dir)
+    return seen, scans, rows
 
 
 def _object_row(
@@ -225,6 +229,41 @@ def _untouched(goals: Sequence[SettingGoal], start: Truth) -> int:
     )
 
 
+def _set_phase(
+    seen: Station,
+    truth: TruthReader,
+    goals: Sequence[SettingGoal],
+    rng: np.random.Generator,
+    scans: dict[str, ObjectModel],
+    progress: ProgressCallback | None,
+) -> tuple[Truth, SettingRun, list[tuple[str | None, Detection, Truth]], float]:
+    """The robot looks at the empty setting area, the operator scatters the objects, the
+    robot sets the table: (where they started, the run, every sighting with the role the
+    robot gave it and where the objects truly were then, the human clock after the
+    scatter)."""
+    bot, operator = seen.robot, seen.operator
+    # What appears on the area since it was seen empty is an object (charged to the set).
+    bare = survey_bare_table(bot, setting_views(SETTING_AREA))
+    start = _scatter(seen, truth, goals, rng)
+    human_t0 = operator.clock.now_s
+    sightings: list[tuple[str | None, Detection, Truth]] = []
+
+    def sighted(label: str | None, det: Detection) -> None:
+        sightings.append((label, det, {g.role: true_pose(truth, g.object_name) for g in goals}))
+
+    run = set_table(
+        bot,
+        operator,
+        scans,
+        goals,
+        area=SETTING_AREA,
+        on_sighting=sighted,
+        progress=progress,
+        bare=bare,
+    )
+    return start, run, sightings, human_t0
+
+
 def table_setting_job(
     *,
     seed: int = 0,
@@ -251,25 +290,13 @@ def table_setting_job(
                 f"the table setting is scored from the truth; robot backend {robot!r} has "
                 "no truth reader (choose a simulated backend)"
             )
-        bot, operator = station.robot, station.operator
-        scans, scan_rows = _scan_all(
+        seen, scans, scan_rows = _scan_all(
             station, goals, seed=seed, scan_kind=scan_kind, progress=progress
         )
+        bot, operator = seen.robot, seen.operator
         scan_robot_s, scan_human_s = bot.clock.now_s, operator.clock.now_s
-
-        start = _scatter(station, truth, goals, rng)
-        set_r0, set_h0 = bot.clock.now_s, operator.clock.now_s
-
-        # For the report: every sighting with the role the robot gave it and where the
-        # objects truly were when it was made.
-        sightings: list[tuple[str | None, Detection, Truth]] = []
-
-        def seen(label: str | None, det: Detection) -> None:
-            sightings.append((label, det, {g.role: true_pose(truth, g.object_name) for g in goals}))
-
-        run = set_table(
-            bot, operator, scans, goals, area=SETTING_AREA, on_sighting=seen, progress=progress
-        )
+        set_r0 = bot.clock.now_s
+        start, run, sightings, set_h0 = _set_phase(seen, truth, goals, rng, scans, progress)
         set_robot_s = bot.clock.now_s - set_r0
         set_human_s = operator.clock.now_s - set_h0
 

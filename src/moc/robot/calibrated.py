@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -81,7 +81,18 @@ class CalibratedRobot(Closes):
 
     def camera(self) -> Image:
         """An undistorted image, calibrated intrinsics, table_T_camera = hand pose @ mount."""
-        raw = self.inner.camera()
+        return self._through_lens(self.inner.camera())
+
+    def crane_yaw_range_rad(self, table_T_hand: Pose) -> tuple[float, float]:
+        """The inner robot's wrist yaw range."""
+        return self.inner.crane_yaw_range_rad(table_T_hand)
+
+    def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
+        """The inner robot's camera sweep, each frame seen as camera() sees it."""
+        return [self._through_lens(raw) for raw in self.inner.sweep_camera(waypoints, speed=speed)]
+
+    def _through_lens(self, raw: Image) -> Image:
+        """raw (the inner robot's image) undistorted and posed by the calibrated mount."""
         rgb = cv2.remap(
             raw.rgb,
             self._maps[0],

@@ -3,7 +3,7 @@ truth a simulator can report (never decide) with."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from types import TracebackType
 from typing import Protocol, Self, runtime_checkable
 
@@ -76,6 +76,23 @@ class Robot(Protocol):
 
     def camera(self) -> Image:
         """Capture a wrist-camera image."""
+        ...
+
+    def crane_yaw_range_rad(self, table_T_hand: Pose) -> tuple[float, float]:
+        """The hand yaws (lowest, highest; rad, unwrapped, less than a turn apart) that a
+        crane pose at table_T_hand's position reaches by turning the wrist's last joint
+        alone from the arm's solution for table_T_hand: where a spin in place fits."""
+        ...
+
+    def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
+        """Move the hand through waypoints (table_T_hand) without stopping, capturing a
+        wrist image as it passes each; each image is posed where the robot believed the
+        camera was then.
+
+        Robot time is one move's time (no stop per frame); frames taken while moving may be
+        smeared and lag their pose a little, as a real camera's do. Raises UnreachableError
+        naming a pose the hand cannot reach in a straight line.
+        """
         ...
 
     def range_m(self) -> float | None:

@@ -82,6 +82,14 @@ LENS_VIEWS = (
     PlannedView(height_m=0.33, at=(0.55, 0.5)),
     PlannedView(height_m=0.58, yaw_deg=10.0, at=(-0.8, 0.78)),
     PlannedView(height_m=0.58, yaw_deg=-10.0, at=(0.8, 0.78)),
+    # The image's top corners, beside the fingers (the right one hides the top right
+    # corner more often than not).
+    PlannedView(height_m=0.50, at=(-0.7, -0.45)),
+    PlannedView(height_m=0.50, yaw_deg=90.0, at=(-0.7, -0.45)),
+    PlannedView(height_m=0.50, yaw_deg=45.0, at=(-0.6, -0.55)),
+    PlannedView(height_m=0.60, yaw_deg=90.0, at=(-0.55, -0.65)),
+    PlannedView(height_m=0.60, at=(0.7, -0.45)),
+    PlannedView(height_m=0.60, yaw_deg=90.0, at=(0.7, -0.45)),
 )
 
 

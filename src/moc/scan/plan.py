@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from moc.errors import ConfigError
-from moc.geometry import wrap_angle
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -27,10 +26,19 @@ class CropPlanConfig:
     # Rings of view centres around the object: (radius in m, count); 1 + 6 + 11 = 18 views
     # per gear, 144 crops, every view centre within 0.07 m of the object.
     rings: tuple[tuple[float, int], ...] = ((0.0, 1), (0.035, 6), (0.065, 11))
+    # The gears of one position are taken in one turn of the wrist about its own axis held
+    # over the position, without stopping (Robot.sweep_camera), at this joint speed ratio:
+    # 0.25 turns the wrist at 1 rad/s, so the object's pixels (~40-150 px from the turn's
+    # axis) smear by ~1-4 px in a 10-25 ms exposure; the camera, mounted ~4 cm off that
+    # axis, circles the position. None: the camera centred on the position, a stop, settle
+    # and capture at every crop, as the reference system did.
+    spin_speed: float | None = 0.25
 
     def __post_init__(self) -> None:
         if self.gears < 1:
             raise ConfigError(f"gears must be >= 1, got {self.gears}")
+        if self.spin_speed is not None and not 0.0 < self.spin_speed <= 1.0:
+            raise ConfigError(f"spin_speed must be in (0, 1] or None, got {self.spin_speed}")
         for radius, count in self.rings:
             if radius < 0 or count < 1:
                 raise ConfigError(f"rings need radius >= 0 and count >= 1, got {self.rings}")
@@ -85,10 +93,42 @@ def _tour(points: list[tuple[float, float]]) -> list[int]:
     return order
 
 
+# Gears stay this far inside the wrist's reach (its joint limit is a hard stop).
+YAW_MARGIN_RAD = math.radians(3.0)
+
+
+def gear_yaws(
+    gears: int,
+    jitter_rad: float,
+    rng: np.random.Generator,
+    yaw_range_rad: tuple[float, float] = (-math.pi, math.pi),
+) -> list[float]:
+    """One spin's gear yaws (rad, unwrapped, in gear order): a turn split into gears,
+    each jittered, centred on the middle of the wrist's reach and kept inside it so that
+    one spin in place never runs into the last joint's limit and swings the whole arm."""
+    lo, hi = yaw_range_rad
+    centre = 0.5 * (lo + hi)
+    step = 2.0 * math.pi / gears
+    return [
+        min(
+            max(
+                centre - math.pi + step * (g + 0.5) + float(rng.uniform(-1.0, 1.0)) * jitter_rad,
+                lo + YAW_MARGIN_RAD,
+            ),
+            hi - YAW_MARGIN_RAD,
+        )
+        for g in range(gears)
+    ]
+
+
 def plan_crop_views(
-    centre_xy_m: tuple[float, float], config: CropPlanConfig, rng: np.random.Generator
+    centre_xy_m: tuple[float, float],
+    config: CropPlanConfig,
+    rng: np.random.Generator,
+    yaw_range_rad: tuple[float, float] = (-math.pi, math.pi),
 ) -> list[CropView]:
-    """Every crop view around the object, in the order the robot visits them."""
+    """Every crop view around the object, in the order the robot visits them; the gears
+    within yaw_range_rad (Robot.crane_yaw_range_rad over the object)."""
     cx, cy = centre_xy_m
     positions: list[tuple[float, float]] = []
     for ring_index, (radius, count) in enumerate(config.rings):
@@ -97,15 +137,8 @@ def plan_crop_views(
             angle = 2.0 * math.pi * (k + phase) / count
             positions.append((cx + radius * math.cos(angle), cy + radius * math.sin(angle)))
     views: list[CropView] = []
-    step = 2.0 * math.pi / config.gears
     for visit, p in enumerate(_tour(positions)):
-        # Gears centred on yaw 0 so the spin stays inside the wrist's range.
-        yaws = [
-            wrap_angle(
-                -math.pi + step * (g + 0.5) + float(rng.uniform(-1.0, 1.0)) * config.gear_jitter_rad
-            )
-            for g in range(config.gears)
-        ]
+        yaws = gear_yaws(config.gears, config.gear_jitter_rad, rng, yaw_range_rad)
         gears = sorted(range(config.gears), key=lambda g: yaws[g])
         if visit % 2 == 1:
             gears.reverse()

@@ -47,7 +47,7 @@ class _ReferenceScanner(_Scanner):
         # the photospin turns the hand in place, so the camera circles the wrist axis.
         base = self.camera_pose(centre_xy_m[0], centre_xy_m[1], cfg.camera_height_m, 0.0)
         bx, by, bz = (float(v) for v in base.position_m)
-        views = plan_reference_views(cfg, self.rng)
+        views = plan_reference_views(cfg, self.rng, self.robot.crane_yaw_range_rad(base))
         crops: list[Crop] = []
         fallbacks = 0
         for i, view in enumerate(views):

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moc.errors import ConfigError
-from moc.geometry import wrap_angle
+from moc.scan.plan import gear_yaws
 
 # Ein RgbScan's hand moves, in grid steps from the first position: the centre, then once
 # round its 8 neighbours ('q' = -x, 'a' = -y, 'e' = +x, 'd' = +y).
@@ -93,25 +93,26 @@ class ReferenceView:
 
 
 def plan_reference_views(
-    config: ReferencePlanConfig, rng: np.random.Generator
+    config: ReferencePlanConfig,
+    rng: np.random.Generator,
+    yaw_range_rad: tuple[float, float] = (-math.pi, math.pi),
 ) -> list[ReferenceView]:
-    """Every crop stop in order: grid walks × positions × gears (each spin from gear 0)."""
-    step = 2.0 * math.pi / config.gears
+    """Every crop stop in order: grid walks × positions × gears (each spin from gear 0),
+    the gears inside the wrist's reach as moc's plan has them (moc.scan.plan.gear_yaws)."""
     views: list[ReferenceView] = []
     for walk in range(config.grid_walks):
         for k, (gx, gy) in enumerate(_GRID_WALK):
-            for g in range(config.gears):
-                # Gears centred on yaw 0, as moc's plan, so the spin stays in the wrist's range.
-                jitter = float(rng.uniform(-1.0, 1.0)) * config.gear_jitter_rad
-                views.append(
-                    ReferenceView(
-                        dx_m=gx * config.grid_step_m,
-                        dy_m=gy * config.grid_step_m,
-                        yaw_rad=wrap_angle(-math.pi + step * (g + 0.5) + jitter),
-                        position_index=walk * len(_GRID_WALK) + k,
-                        gear=g,
-                    )
+            yaws = gear_yaws(config.gears, config.gear_jitter_rad, rng, yaw_range_rad)
+            views.extend(
+                ReferenceView(
+                    dx_m=gx * config.grid_step_m,
+                    dy_m=gy * config.grid_step_m,
+                    yaw_rad=yaws[g],
+                    position_index=walk * len(_GRID_WALK) + k,
+                    gear=g,
                 )
+                for g in range(config.gears)
+            )
     return views
 
 

@@ -6,8 +6,9 @@ the plan's order); _PhaseClock charges their time.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -41,7 +42,7 @@ from moc.robot.interface import Operator, Robot
 from moc.scan.calibration import Calibration
 from moc.scan.camera_calibration import camera_centred_hand_pose, hand_T_camera_of
 from moc.scan.data import PhaseTimes, ProgressCallback, ScanConfig
-from moc.scan.plan import plan_crop_views, plan_raster_lines
+from moc.scan.plan import CropView, plan_crop_views, plan_raster_lines
 from moc.scan.self_calibration import load_or_calibrate
 from moc.types import Image, RangeSample
 
@@ -405,16 +406,28 @@ class _Scanner:
     ) -> tuple[tuple[Crop, ...], int]:
         self.clock.start("crops")
         cfg = self.config.crops
-        views = plan_crop_views(centre_xy_m, cfg, self.rng)
+        over = self.camera_pose(centre_xy_m[0], centre_xy_m[1], cfg.camera_height_m, 0.0)
+        views = plan_crop_views(centre_xy_m, cfg, self.rng, self.robot.crane_yaw_range_rad(over))
         crops: list[Crop] = []
         fallbacks = 0
-        for i, view in enumerate(views):
-            image = self.look(view.x_m, view.y_m, cfg.camera_height_m, view.yaw_rad)
+        for image in self._crop_images(views):
             crop, fallback = self.crop_of(image, centre_xy_m, radius_m)
             crops.append(crop)
             fallbacks += fallback
-            self._report("crops", i + 1, len(views))
+            self._report("crops", len(crops), len(views))
         return tuple(crops), fallbacks
+
+    def _crop_images(self, views: list[CropView]) -> Iterator[Image]:
+        """The crop views' images in order: one wrist spin per position (sweep_camera), or
+        a stop per view when the plan has no spin speed."""
+        cfg = self.config.crops
+        if cfg.spin_speed is None:
+            for view in views:
+                yield self.look(view.x_m, view.y_m, cfg.camera_height_m, view.yaw_rad)
+            return
+        for _, group in itertools.groupby(views, key=lambda view: view.position_index):
+            poses = [self.camera_pose(v.x_m, v.y_m, cfg.camera_height_m, v.yaw_rad) for v in group]
+            yield from self.robot.sweep_camera(poses, speed=cfg.spin_speed)
 
     def registration_crop(self, x_m: float, y_m: float, height: float) -> RegistrationCrop:
         """A registration template from a camera (yaw 0) at height above (x, y)."""

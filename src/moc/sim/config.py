@@ -45,7 +45,7 @@ class SimConfig:
     # The world's profile (moc.sim.realism): "lab" draws this robot's own errors from
     # robot_seed (its identity) and the room's lighting from seed; "ideal" has none, and
     # takes range_mount_error_m, range_noise_sigma_m and show_robot_in_wrist_camera as set.
-    realism: str = "ideal"
+    realism: str = "lab"
     robot_seed: int = 0
     # Exactly these imperfections instead of drawn ones (ablations: one error alone).
     imperfections: Imperfections | None = None

@@ -8,7 +8,7 @@ simulator's side of the Robot interface). Sizes and their sources: docs/realism.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -74,6 +74,20 @@ class CameraErrors:
     # Exposure and white balance wander between captures: a random walk of this step.
     drift_per_capture: float = 0.0
     show_fingers: bool = False  # Baxter's own gripper fingers in the wrist view
+    # A frame taken while the arm moves (Robot.sweep_camera) is exposed this long, starting
+    # this much after the instant it is stamped with: the view smears and lags.
+    exposure_s: float = 0.0
+    frame_latency_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.exposure_s <= 0.1:
+            raise ConfigError(
+                f"CameraErrors.exposure_s must be in [0, 0.1] s, got {self.exposure_s}"
+            )
+        if not 0.0 <= self.frame_latency_s <= 0.1:
+            raise ConfigError(
+                f"CameraErrors.frame_latency_s must be in [0, 0.1] s, got {self.frame_latency_s}"
+            )
 
     @property
     def is_ideal(self) -> bool:
@@ -224,6 +238,15 @@ def draw_imperfections(
     episode = np.random.default_rng([robot_seed, episode_seed, 23_023])
     arm, camera, sensor = _arm(robot), _camera(robot), _range(robot)
     surface = TABLE_SURFACES[int(robot.integers(len(TABLE_SURFACES)))]
+    # Drawn from a stream of their own, so adding them left every other drawn error as it was.
+    shutter = np.random.default_rng([robot_seed, 29_029])
+    camera = replace(
+        camera,
+        # Indoor auto-exposure at the SDK's 20 frames/s, and a USB camera's frame arriving
+        # after the joint state it is stamped with (neither is published for Baxter).
+        exposure_s=float(shutter.uniform(0.008, 0.025)),
+        frame_latency_s=float(shutter.uniform(0.0, 0.015)),
+    )
     return Imperfections(
         realism=profile,
         arm=arm,

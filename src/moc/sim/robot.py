@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from moc.errors import ConfigError, UnreachableError
-from moc.geometry import FloatArray, Pose, crane_pose
+from moc.geometry import FloatArray, Pose, crane_pose, crane_yaw, wrap_angle
 from moc.robot.clock import Clock, TimeModel, joint_move_time_s
 from moc.robot.lifecycle import Closes
-from moc.sim import baxter
+from moc.sim import baxter, camera_sweep
 from moc.sim.config import SimConfig
 from moc.sim.ik import IKSolver
 from moc.sim.range_sensor import RangeSensor
@@ -27,6 +27,8 @@ _STEP_M = 0.01
 _STEP_RAD = math.radians(3.0)
 # Joint-space waypoint spacing when a straight line is not possible.
 _JOINT_STEP_RAD = 0.02
+# The joint limits (lower, upper), for the wrist's last joint's reach in yaw.
+_W_LIMITS = (baxter.JOINT_LOWER_RAD, baxter.JOINT_UPPER_RAD)
 # A straight-line waypoint may not jump further than this in any joint.
 _MAX_WAYPOINT_JUMP_RAD = 0.3
 # Procedural objects from this seed on are distractors: never scanned by a benchmark.
@@ -339,6 +341,110 @@ class SimRobot(Closes):
             table_T_camera=self.hand_pose() @ baxter.hand_T_camera,
             robot_time_s=self.clock.now_s,
         )
+
+    def crane_yaw_range_rad(self, table_T_hand: Pose) -> tuple[float, float]:
+        """The yaws the last joint (w2) alone turns a crane pose through, from the arm's
+        solution for table_T_hand (seeded where the arm is): its joint limits mapped to yaw."""
+        q = self.ik.solve(table_T_hand, seed=self.joint_positions())
+        yaw = crane_yaw(self.ik.forward(q))
+        turned = q.copy()
+        turned[6] += 1e-3
+        sign = 1.0 if wrap_angle(crane_yaw(self.ik.forward(turned)) - yaw) > 0 else -1.0
+        ends = [yaw + sign * (float(limit[6]) - float(q[6])) for limit in _W_LIMITS]
+        return min(ends), max(ends)
+
+    def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
+        """Move the hand through waypoints without stopping, a frame as it passes each.
+
+        Each leg is a straight line in the joints (the frames need the waypoints, not a
+        straight hand line between them). Each frame is posed where the robot believed the
+        camera was when it asked for it; it is
+        exposed the camera's latency later, over its exposure, so a lab camera's frames are
+        smeared by the motion (moc.sim.camera_sweep). Robot time is the one move's time.
+        """
+        if not waypoints:
+            raise ConfigError("sweep_camera needs at least one waypoint")
+        wc = self.workcell
+        path = [self.joint_positions()]
+        marks: list[int] = []
+        for goal in waypoints:
+            q0 = path[-1]
+            q_goal = self._wrist_turn(q0, goal)
+            if q_goal is None:
+                q_goal = self.ik.solve(goal, seed=q0)  # unreachable goals fail here, by name
+            steps = max(1, math.ceil(float(np.max(np.abs(q_goal - q0))) / _JOINT_STEP_RAD))
+            path.extend(q0 + (q_goal - q0) * (i / steps) for i in range(1, steps + 1))
+            marks.append(len(path) - 1)
+        duration = joint_move_time_s(
+            path_travel_rad(path), baxter.JOINT_MAX_SPEED_RAD_S, self.time_model, speed=speed
+        )
+        rest_error = self._settle_error() if not self._arm_ideal else self._rest_error
+        true_path = np.asarray(self._true_path(path, rest_error))
+        wc.check_path(list(true_path), f"sweep_camera through {len(waypoints)} poses")
+        frames = self._sweep_frames(np.asarray(path), true_path, marks, duration)
+        self.last_path_q = path
+        self._rest_error = rest_error
+        self._q_belief = np.array(path[-1])
+        wc.set_arm_q(true_path[-1])
+        self.clock.advance(duration)
+        return frames
+
+    def _wrist_turn(self, q0: FloatArray, goal: Pose) -> FloatArray | None:
+        """The joints reaching goal by turning the last joint alone from q0, if that does
+        (a crane pose turned in place): the rest of the arm then holds still, where a fresh
+        IK solution of a redundant arm would wander in its null space."""
+        here = self.ik.forward(q0)
+        turn = goal.distance_to(here)[1]
+        for sign in (1.0, -1.0):
+            q = np.array(q0, dtype=np.float64)
+            q[6] += sign * turn
+            if not baxter.JOINT_LOWER_RAD[6] <= q[6] <= baxter.JOINT_UPPER_RAD[6]:
+                continue
+            position_m, angle_rad = goal.distance_to(self.ik.forward(q))
+            if position_m < 2e-4 and angle_rad < 1e-3:  # as close as an IK solution
+                return q
+        return None
+
+    def _sweep_frames(
+        self, path: FloatArray, true_path: FloatArray, marks: list[int], duration_s: float
+    ) -> list[Image]:
+        """The frames of a sweep (see sweep_camera), the clock still at the sweep's start."""
+        motion_s = max(0.0, duration_s - self.time_model.settle_time_s)
+        ramp = self.time_model.accel_time_s
+
+        def progress(t_s: float, total_s: float) -> float:
+            return profile_fraction(t_s, total_s, ramp)
+
+        def fraction(t_s: float) -> float:
+            return progress(min(max(t_s, 0.0), motion_s), motion_s)
+
+        errors = self.workcell.imperfections.camera
+        last = max(1, len(path) - 1)
+        frames: list[Image] = []
+        for mark in marks:
+            t_s = camera_sweep.time_at_fraction(mark / last, motion_s, progress)
+            centre_s = t_s + errors.frame_latency_s
+            # The true camera at each instant, from one kinematic model so that only the
+            # motion between instants shows (the smear), never a model's own offset.
+            instants = [
+                self.ik.forward(camera_sweep.path_point(true_path, fraction(centre_s + d)))
+                @ self._wrist.hand_T_camera
+                for d in (0.0, *camera_sweep.exposure_offsets_s(errors.exposure_s))
+            ]
+            centre = instants.pop(0)
+            self.workcell.set_arm_q(camera_sweep.path_point(true_path, fraction(centre_s)))
+            rendered = self.workcell.render_wrist(fovy_deg=self._wrist.render_fovy_deg)
+            rgb = camera_sweep.smear(rendered, self._wrist.render_intrinsics, centre, instants)
+            frames.append(
+                Image(
+                    rgb=self._wrist.form(rgb),
+                    intrinsics=self._intrinsics,
+                    # Where the robot believes the camera was when it asked for the frame.
+                    table_T_camera=self.ik.forward(path[mark]) @ baxter.hand_T_camera,
+                    robot_time_s=self.clock.now_s + t_s,
+                )
+            )
+        return frames
 
     def _true_range_m(self) -> float | None:
         """What the IR sensor measures from its true pose, before noise."""

@@ -11,7 +11,13 @@ from dataclasses import dataclass, field
 from moc.model import ObjectModel
 from moc.perception.detector import Detector
 from moc.robot import Operator, Robot
-from moc.tasks.scene import Detection, add_model_to_detector, detect_objects, overhead_view_points
+from moc.tasks.scene import (
+    BareTable,
+    Detection,
+    add_model_to_detector,
+    detect_objects,
+    overhead_view_points,
+)
 from moc.tasks.setting_one import Handled, SettingOutcome, set_one
 from moc.tasks.table_setting import (
     SCAN_YAW_RAD,
@@ -110,8 +116,10 @@ class _Setter:
         goals: Sequence[SettingGoal],
         area: Workspace,
         on_sighting: SightingCallback | None,
+        bare: BareTable | None,
     ) -> None:
         self.robot = robot
+        self.bare = bare
         self.operator = operator
         self.scans = scans
         self.goals = list(goals)
@@ -120,9 +128,7 @@ class _Setter:
         self.detector = Detector()
         for role, model in scans.items():
             add_model_to_detector(self.detector, model, label=role)
-        self.views = overhead_view_points(
-            (area.x_min_m, area.x_max_m), (area.y_min_m, area.y_max_m)
-        )
+        self.views = setting_views(area)
         self.at_goal = {g.role: goal_bounds(scans[g.role], g) for g in goals}
         self.located: dict[str, Detection] = {}
         self.handled: dict[str, Handled] = {}
@@ -134,7 +140,7 @@ class _Setter:
         already in place is not taken for the bowl still to be moved); wanted roles move.
         The number of detections."""
         self.looks += 1
-        found = detect_objects(self.robot, self.detector, self.views)
+        found = detect_objects(self.robot, self.detector, self.views, bare=self.bare)
         labels = assign_labels(
             [{m.label: m.score for m in det.matches} for det in found],
             [g.role for g in self.goals],
@@ -179,6 +185,12 @@ class _Setter:
                 pending[:] = self.ordered(pending)
 
 
+def setting_views(area: Workspace) -> list[tuple[float, float]]:
+    """The overhead view points the setting looks at area from (survey the bare table
+    from these: survey_bare_table)."""
+    return overhead_view_points((area.x_min_m, area.x_max_m), (area.y_min_m, area.y_max_m))
+
+
 def set_table(
     robot: Robot,
     operator: Operator,
@@ -188,14 +200,17 @@ def set_table(
     area: Workspace,
     on_sighting: SightingCallback | None = None,
     progress: ProgressCallback | None = None,
+    bare: BareTable | None = None,
 ) -> SettingRun:
     """Find the objects of the setting lying in area and set each at its goal.
 
     scans holds each role's model (its detector label is the role). Objects not found are
     looked for once more after the others are set (hidden beside another, or moved by the
-    robot since it was seen).
+    robot since it was seen). bare, the area seen empty from setting_views before the
+    objects were put down, makes every look propose what appeared since (on a busy table
+    the edge proposals see its grain).
     """
-    setter = _Setter(robot, operator, scans, goals, area, on_sighting)
+    setter = _Setter(robot, operator, scans, goals, area, on_sighting, bare)
     roles = [g.role for g in goals]
     first = setter.look(roles)
     setter.looks = 0  # the first look is not a redetection
