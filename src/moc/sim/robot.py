@@ -56,6 +56,12 @@ def profile_fraction(t_s: float, duration_s: float, ramp_s: float) -> float:
     return 1.0 - 0.5 * v_max * (duration_s - t) ** 2 / ramp
 
 
+def joint_line(q0: FloatArray, q1: FloatArray) -> list[FloatArray]:
+    """Waypoints (q0 first, q1 last) of a straight line in the joints, _JOINT_STEP_RAD apart."""
+    steps = max(1, math.ceil(float(np.max(np.abs(q1 - q0))) / _JOINT_STEP_RAD))
+    return [q0 + (q1 - q0) * (i / steps) for i in range(steps + 1)]
+
+
 def path_travel_rad(path_q: list[FloatArray]) -> FloatArray:
     """Total angle (7,) each joint travels along a waypoint path."""
     return np.asarray(np.abs(np.diff(np.asarray(path_q), axis=0)).sum(axis=0))
@@ -308,8 +314,7 @@ class SimRobot(Closes):
         q_goal = self.ik.solve(table_T_hand, seed=q0)
         path = self._straight_path(q0, start, table_T_hand)
         if path is None:
-            steps = max(1, math.ceil(float(np.max(np.abs(q_goal - q0))) / _JOINT_STEP_RAD))
-            path = [q0 + (q_goal - q0) * (i / steps) for i in range(steps + 1)]
+            path = joint_line(q0, q_goal)
         q_end = path[-1]
         # A straight hand line need not move each joint monotonically: charge what each
         # joint really travels along the path, not just its end-to-end change.
@@ -356,11 +361,10 @@ class SimRobot(Closes):
     def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
         """Move the hand through waypoints without stopping, a frame as it passes each.
 
-        Each leg is a straight line in the joints (the frames need the waypoints, not a
-        straight hand line between them). Each frame is posed where the robot believed the
-        camera was when it asked for it; it is
-        exposed the camera's latency later, over its exposure, so a lab camera's frames are
-        smeared by the motion (moc.sim.camera_sweep). Robot time is the one move's time.
+        Each leg is a straight line in the joints. Each frame is posed where the robot
+        believed the camera was when it asked for it, and is exposed the camera's latency
+        later, over its exposure: a lab camera's frames are smeared by the motion
+        (moc.sim.camera_sweep). Robot time is the one move's time.
         """
         if not waypoints:
             raise ConfigError("sweep_camera needs at least one waypoint")
@@ -372,8 +376,7 @@ class SimRobot(Closes):
             q_goal = self._wrist_turn(q0, goal)
             if q_goal is None:
                 q_goal = self.ik.solve(goal, seed=q0)  # unreachable goals fail here, by name
-            steps = max(1, math.ceil(float(np.max(np.abs(q_goal - q0))) / _JOINT_STEP_RAD))
-            path.extend(q0 + (q_goal - q0) * (i / steps) for i in range(1, steps + 1))
+            path.extend(joint_line(q0, q_goal)[1:])
             marks.append(len(path) - 1)
         duration = joint_move_time_s(
             path_travel_rad(path), baxter.JOINT_MAX_SPEED_RAD_S, self.time_model, speed=speed
@@ -390,9 +393,8 @@ class SimRobot(Closes):
         return frames
 
     def _wrist_turn(self, q0: FloatArray, goal: Pose) -> FloatArray | None:
-        """The joints reaching goal by turning the last joint alone from q0, if that does
-        (a crane pose turned in place): the rest of the arm then holds still, where a fresh
-        IK solution of a redundant arm would wander in its null space."""
+        """q0 with only the last joint turned to reach goal, if that does (a crane pose
+        turned in place): a fresh IK solution would wander in the arm's null space."""
         here = self.ik.forward(q0)
         turn = goal.distance_to(here)[1]
         for sign in (1.0, -1.0):
@@ -480,8 +482,7 @@ class SimRobot(Closes):
             path = self._straight_path(q_start, start, goal)
             if path is None:
                 continue
-            steps = max(1, math.ceil(float(np.max(np.abs(q_start - q0))) / _JOINT_STEP_RAD))
-            joint_path = [q0 + (q_start - q0) * (i / steps) for i in range(steps + 1)]
+            joint_path = joint_line(q0, q_start)
             wc.check_path(
                 self._true_path(joint_path, self._rest_error),
                 f"reconfigure at {start} for a range sweep",
