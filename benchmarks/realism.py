@@ -95,8 +95,16 @@ def _pick(model: Path, seed: int, options: dict[str, str]) -> dict[str, Any]:
         "grasp": report.grasp["index"],
         "finger_gap_m": report.grasp["finger_gap_m"],
         "pos_err_mm": pos,
-        "reason": None if report.truth_held is True else f"pick: {report.outcome}",
+        "reason": None if report.truth_held is True else _pick_failure(report.outcome),
     }
+
+
+def _pick_failure(outcome: Any) -> str:
+    """Why a pick the truth says failed: the robot's outcome; a pick the robot judged a
+    success that the simulator saw drop (or never lift) says so."""
+    if str(outcome) == "success":
+        return "pick: the robot said success, the object was not held"
+    return f"pick: {outcome}"
 
 
 def _scan(name: str, out: Path, seed: int, options: dict[str, str]) -> dict[str, Any]:

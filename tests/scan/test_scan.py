@@ -196,6 +196,44 @@ def test_minimal_scan_has_no_depth(tmp_path: Path, scan_cache_dir: str) -> None:
     assert validate_model(write_model(model, tmp_path / "m")).has_depth is False
 
 
+def test_a_tall_box_is_scanned_without_the_hand_touching_it(
+    tmp_path: Path, scan_cache_dir: str
+) -> None:
+    # A box 22 cm tall, standing: the lowest registration view (camera 0.255 m up) would put
+    # the fingertips ~15 cm over the table, into the box, which the arm then pushes aside.
+    name = "box:80x60x220"
+    robot = SimRobot(SimConfig(realism="ideal", cache_dir=scan_cache_dir, seed=2))
+    placed: list[np.ndarray] = []
+
+    def when_located(phase: str, done: int, total: int) -> None:
+        if phase == "crops" and not placed:  # the operator has put it down by now
+            placed.append(robot.workcell.object_pose(robot.operator.instance(name)).matrix())
+
+    try:
+        result = scan_object(
+            robot,
+            robot.operator,
+            name,
+            kind="minimal",
+            seed=2,
+            progress=when_located,
+            calibration_cache_dir=tmp_path / "cal",
+        )
+        after = robot.workcell.object_pose(robot.operator.instance(name)).matrix()
+    finally:
+        robot.workcell.close()
+    # Not moved or tipped between being put down and the end of the scan.
+    assert float(np.linalg.norm(after[:3, 3] - placed[0][:3, 3])) < 1e-3
+    assert float(np.abs(after[:3, :3] - placed[0][:3, :3]).max()) < 1e-2
+    top = result.model.metadata.attributes["object_top_z_m"]
+    assert isinstance(top, float) and abs(top - 0.22) < 0.01  # the IR cross, minimal scan too
+    above = -float(robot.hand_T_camera.position_m[2])
+    heights = sorted(c.height_m for c in result.model.registration)
+    assert heights[0] - above >= top + 0.04 - 2e-3  # the servo's clearance is met
+    assert len(heights) == 4 and heights[0] > 0.3  # one raised in place of the lowest
+    assert all(b - a > 0.01 for a, b in itertools.pairwise(heights))
+
+
 def test_crop_plan_covers_gears_and_stays_close() -> None:
     cfg = CropPlanConfig()
     views = plan_crop_views((0.0, 0.0), cfg, np.random.default_rng(0))

@@ -54,6 +54,10 @@ class ScanConfig:
     raster: RasterConfig = field(default_factory=RasterConfig)
     reference: ReferencePlanConfig = field(default_factory=ReferencePlanConfig)  # plan "reference"
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    # The hand clears the object's top by this much at the registration views: more than
+    # the pick's servo asks (moc.tasks.heights.SERVO_CLEARANCE_M, 0.04 m), so a template
+    # raised for a tall object is one the servo can use.
+    registration_clearance_m: float = 0.045
     registration_crop_px: int = 200
     registration_out_px: int = 100
     calibration_cache_dir: str | None = None
@@ -66,6 +70,10 @@ class ScanConfig:
         if self.plan not in SCAN_PLANS:
             raise ConfigError(
                 f"unknown scan plan {self.plan!r}; valid choices: {', '.join(SCAN_PLANS)}"
+            )
+        if not 0.0 <= self.registration_clearance_m <= 0.2:
+            raise ConfigError(
+                f"registration_clearance_m must be in [0, 0.2], got {self.registration_clearance_m}"
             )
         if self.locate_iterations < 1:
             raise ConfigError("locate_iterations must be >= 1")

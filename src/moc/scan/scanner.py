@@ -64,10 +64,18 @@ class Measurements:
         crops: tuple[tuple[Crop, ...], int],
         registration: tuple[RegistrationCrop, ...],
         raster: tuple[tuple[RangeSample, ...], NDArray[np.float64], float] | None = None,
+        *,
+        object_top_z_m: float | None = None,
     ) -> Measurements:
-        """From what the phases return: (crops, fallbacks), templates, (samples, points, top)."""
+        """From what the phases return: (crops, fallbacks), templates, (samples, points, top);
+        without a raster, the top measured otherwise (object_top_z_m)."""
         if raster is None:
-            return cls(crops=crops[0], crop_fallbacks=crops[1], registration=registration)
+            return cls(
+                crops=crops[0],
+                crop_fallbacks=crops[1],
+                registration=registration,
+                object_top_z_m=object_top_z_m,
+            )
         return cls(
             crops=crops[0],
             crop_fallbacks=crops[1],
@@ -209,11 +217,18 @@ class _Scanner:
         return self.robot.camera()
 
     def measure(self, centre_xy_m: tuple[float, float], radius_m: float) -> Measurements:
-        """moc's plan after locate: crops, registration, then (basic scans) the raster."""
+        """moc's plan after locate: crops, the object's top (a fast IR cross), registration
+        clear of that top, then (basic scans) the raster."""
         crops = self.crops(centre_xy_m, radius_m)
-        registration = self.registration(centre_xy_m)
-        raster = self.raster(centre_xy_m) if self.config.kind == "basic" else None
-        return Measurements.of(crops, registration, raster)
+        # The lowest registration view puts the fingertips ~15 cm over the table: a tall
+        # object's top is higher, and the hand would push it over before its templates and
+        # height map were taken. The IR cross measures the top first (minimal scans too).
+        self.clock.start("registration")
+        coarse, top_z = self.coarse_top(centre_xy_m, self.hand_T_range())
+        registration = self.registration(centre_xy_m, top_z_m=top_z)
+        if self.config.kind != "basic":
+            return Measurements.of(crops, registration, object_top_z_m=top_z)
+        return Measurements.of(crops, registration, self.raster(centre_xy_m, (coarse, top_z)))
 
     # ------------------------------------------------------------------ phases
     def calibrate(self) -> bool:
@@ -443,10 +458,27 @@ class _Scanner:
             m_per_px=m_per_px,
         )
 
-    def registration(self, centre_xy_m: tuple[float, float]) -> tuple[RegistrationCrop, ...]:
-        self.clock.start("registration")
+    def registration_heights_m(self, top_z_m: float | None) -> list[float]:
+        """The camera heights of the templates, highest first: the configured ones whose hand
+        clears the object's top by registration_clearance_m, and, in place of those that do
+        not, the lowest height that does."""
         cfg = self.config
-        heights = sorted(cfg.calibration.camera_heights_m, reverse=True)  # then down to raster
+        heights = sorted(cfg.calibration.camera_heights_m, reverse=True)
+        if top_z_m is None:
+            return heights
+        above = -float(self.hand_T_camera.position_m[2])  # camera over the hand, crane pose
+        lowest_safe = top_z_m - self.cal.table_z_m + cfg.registration_clearance_m + above
+        safe = [h for h in heights if h >= lowest_safe]
+        if len(safe) < len(heights) and (not safe or safe[-1] - lowest_safe > 0.01):
+            safe.append(lowest_safe)
+        return safe
+
+    def registration(
+        self, centre_xy_m: tuple[float, float], *, top_z_m: float | None = None
+    ) -> tuple[RegistrationCrop, ...]:
+        """Templates at registration_heights_m over the object (down towards the raster)."""
+        self.clock.start("registration")
+        heights = self.registration_heights_m(top_z_m)  # then down to raster
         crop_at = self.registration_crop
 
         out: list[RegistrationCrop] = []
@@ -521,14 +553,17 @@ class _Scanner:
         return coarse, float(np.percentile(z, 98))
 
     def raster(
-        self, centre_xy_m: tuple[float, float]
+        self,
+        centre_xy_m: tuple[float, float],
+        coarse_top: tuple[list[RangeSample], float] | None = None,
     ) -> tuple[tuple[RangeSample, ...], NDArray[np.float64], float]:
+        """The fine IR raster clear of the object's top (coarse_top's cross, else its own)."""
         self.clock.start("raster")
         cfg = self.config.raster
         robot = self.robot
         table_z = self.cal.table_z_m
         hand_T_range = self.hand_T_range()
-        coarse, top_z = self.coarse_top(centre_xy_m, hand_T_range)
+        coarse, top_z = coarse_top or self.coarse_top(centre_xy_m, hand_T_range)
         hand_z = max(top_z, table_z) + cfg.clearance_m
 
         def hand_at(x_m: float, y_m: float) -> Pose:
