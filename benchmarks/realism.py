@@ -95,6 +95,7 @@ def _pick(model: Path, seed: int, options: dict[str, str]) -> dict[str, Any]:
         "grasp": report.grasp["index"],
         "finger_gap_m": report.grasp["finger_gap_m"],
         "pos_err_mm": pos,
+        "servo_error": report.evidence.get("servo_error"),  # why it was not found
         "reason": None if report.truth_held is True else _pick_failure(report.outcome),
     }
 

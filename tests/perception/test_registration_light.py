@@ -184,10 +184,23 @@ def test_the_height_maps_footprint_marks_the_objects_pixels_of_a_template() -> N
     mask = footprint_weights(crop, box_depth((x0_m, y0_m), size_m))
     assert mask is not None and mask.shape == crop.rgb.shape[:2]
     n = mask.shape[0]
-    # The patch fills the template's middle (a template pixel is 2 image pixels here).
-    assert mask[n // 2, n // 2] == 1.0 and mask[n // 2, n // 2 + 12] == 1.0
+    # The patch fills the template's middle, 30 x 20 template pixels (a template pixel is 2
+    # image pixels here), pulled in by the inset (6 px) from its edge.
+    assert mask[n // 2, n // 2] == 1.0 and mask[n // 2, n // 2 + 8] == 1.0
+    assert mask[n // 2, n // 2 + 12] == 0.0 and mask[n // 2 + 7, n // 2] == 0.0  # the ring
     assert mask[5, 5] == 0.0 and mask[n // 2, n - 5] == 0.0  # table, and not the noise cell
+    whole = footprint_weights(crop, box_depth((x0_m, y0_m), size_m), inset_px=0)
+    assert whole is not None and whole[n // 2, n // 2 + 12] == 1.0  # the footprint itself
     assert footprint_weights(crop, box_depth((5.0, 5.0), size_m)) is None  # nothing raised
+
+
+def test_a_thin_objects_footprint_is_kept_whole_when_the_inset_would_leave_nothing() -> None:
+    crop, (x0_m, y0_m) = scan_crop(41, shadowed=False)
+    # A utensil-like strip 5 x 40 template pixels: 6 px in from its edge nothing is left.
+    thin = footprint_weights(crop, box_depth((x0_m, y0_m), (10 * M_PER_PX, 80 * M_PER_PX)))
+    assert thin is not None
+    n = thin.shape[0]
+    assert thin[n // 2, n // 2] == 1.0 and thin[n // 2, n // 2 + 10] == 0.0
 
 
 def test_on_another_robots_table_only_the_objects_pixels_are_matched() -> None:

@@ -446,8 +446,12 @@ def _first_fix(
 
     first_error: LocalizationError | None = None
     reg: Registration | None = None
+    # Only near the start point: a match farther off is not believed anyway, and searched
+    # for over the whole view a busy table's pattern (a cloth's print) outscores the object
+    # where it was detected.
+    near = SearchPrior(xy_m=start_xy_m, radius_m=max_start_offset_m)
     try:
-        reg = loc.locate(image, templates, table_z_m=table_z_m, min_score=min_score)
+        reg = loc.locate(image, templates, table_z_m=table_z_m, min_score=min_score, prior=near)
     except LocalizationError as exc:
         first_error = exc
     if (
@@ -469,11 +473,14 @@ def _first_fix(
     centred = robot.camera()
     again: Registration | None = None
     try:
-        again = loc.locate(centred, templates, table_z_m=table_z_m, min_score=min_score)
-    except LocalizationError:
+        again = loc.locate(centred, templates, table_z_m=table_z_m, min_score=min_score, prior=near)
+    except LocalizationError as exc:
         if reg is None:
-            assert first_error is not None
-            raise first_error from None
+            raise LocalizationError(
+                f"object not found near the start point ({start_xy_m[0]:.3f}, "
+                f"{start_xy_m[1]:.3f}) m, within max_start_offset_m = {max_start_offset_m} m: "
+                f"{first_error or exc}"
+            ) from None
     looks = [(r, view) for r, view in ((reg, image), (again, centred)) if r is not None]
     plausible = [(r, view) for r, view in looks if offset_m(r) <= max_start_offset_m]
     if not plausible:

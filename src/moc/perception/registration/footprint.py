@@ -4,9 +4,15 @@ A template holds the table it was scanned on around the object. Matched on anoth
 table (another wood, another cloth) that table matches nothing and drags the fix towards
 whatever looks like it (a tomato can's template "found" 11-23 cm away). The model's height
 map says where the object stands: each raised cell of its largest patch, projected into the
-template at the table and at its top (a tall object's sides lean out from the centre), and
-dilated a little for the IR's and the camera's disagreement, is the object's part of the
-template; the rest is not matched.
+template at the table and at its top (a tall object's sides lean out from the centre), is
+the object's part of the template; the rest is not matched.
+
+The footprint is then pulled in from its edge (inset_px), not pushed out: the IR's mixed
+readings at edges already widen it by a reading or two, and the localizer's shading channel
+(a high-pass at 4 template pixels) carries the scan table's texture that far into the
+object. A ring of the old table left in the mask took a tuna can's best score on another
+robot's cloth from 0.73-0.77 (its own table) to 0.30-0.35, under the localizer's 0.45, with
+the fix still on the can; pulled in 6 px, 0.72-0.81 (dev robots 5 and 101, four heights).
 """
 
 from __future__ import annotations
@@ -23,10 +29,12 @@ __all__ = ["footprint_weights"]
 
 
 def footprint_weights(
-    crop: RegistrationCrop, depth: DepthData, *, dilate_px: int = 5
+    crop: RegistrationCrop, depth: DepthData, *, inset_px: int = 6
 ) -> NDArray[np.float32] | None:
-    """1 on the object's pixels of the template (n, n), 0 elsewhere; None when the footprint
-    covers too little or too much of the template's disc to trust (prepare.trusted_weights)."""
+    """1 on the object's pixels of the template (n, n), inset_px inside the footprint's edge,
+    0 elsewhere; the whole footprint when the inset one is too small to trust (a thin
+    object), and None when that covers too little or too much of the template's disc
+    (prepare.trusted_weights)."""
     grid = np.asarray(depth.heightmap_m, dtype=np.float32)
     rows, cols = np.nonzero(object_cells(grid, GraspConfig().min_object_height_m))
     if rows.size == 0:
@@ -60,7 +68,9 @@ def footprint_weights(
             uv_px = (n - 1) / 2.0 + px_per_ray * ahead[:, :2] / ahead[:, 2:3]
             hull = cv2.convexHull(uv_px.astype(np.float32)).astype(np.int32)
             cv2.fillConvexPoly(mask, hull, 1)
-    if dilate_px > 0:
-        kernel = np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8)
-        mask = np.asarray(cv2.dilate(mask, kernel), dtype=np.uint8)
+    if inset_px > 0:
+        kernel = np.ones((2 * inset_px + 1, 2 * inset_px + 1), np.uint8)
+        inset = trusted_weights(np.asarray(cv2.erode(mask, kernel), dtype=np.uint8))
+        if inset is not None:
+            return inset
     return trusted_weights(mask)
