@@ -173,6 +173,35 @@ def test_equal_settings_take_the_narrowest_closing_and_flat_objects_the_filters_
     assert roomy and grasps[: len(roomy)] == roomy
 
 
+def test_a_box_lying_flat_is_grasped_through_its_middle_and_a_low_rim_keeps_the_filters_order() -> (
+    None
+):
+    cfg = PickConfig()
+
+    def roomy(depth: DepthData, fingers: Fingers) -> list[GraspProposal]:
+        return fitting_proposals(
+            depth,
+            fingers,
+            grasp_depth_m=cfg.grasp_depth_m,
+            min_grasp_z_m=cfg.min_grasp_z_m,
+            margin_m=cfg.comfort_margin_m,
+        )
+
+    # A 9 x 7 cm box 2.8 cm tall (a gelatin box lying flat): under grasp depth + 7 mm, but a
+    # solid block, so its grasps are ranked by how they hold. The narrow fingers reach only
+    # its corners, which do not; the wide ones take it across its middle.
+    flat_box = raster_depth(box(0.09, 0.07, 0.028), noise_m=0.001)
+    name, grasps = fit_fingers(flat_box, {"narrow": NARROW, "wide": WIDE})[0]
+    assert name == "wide"
+    assert math.hypot(grasps[0].x_m - CENTRE_XY_M[0], grasps[0].y_m - CENTRE_XY_M[1]) <= 0.015
+    # As tall but a rim round a low floor (a plate's, a saucer's): not solid, so the map's
+    # section is not what the fingers meet, and the filter's order stands, roomy first.
+    saucer = raster_depth(ring(0.04, 0.008, 0.03), noise_m=0.003)
+    ((_, rim_grasps),) = fit_fingers(saucer, {"narrow": NARROW})
+    first = roomy(saucer, NARROW)
+    assert first and rim_grasps[: len(first)] == first
+
+
 def test_an_empty_map_has_no_grasp_and_bad_pick_settings_are_refused() -> None:
     empty = raster_depth(lambda x, y: 0.0 * x, noise_m=0.003)
     with pytest.raises(NoGraspError, match="no finger setting fits"):

@@ -6,6 +6,8 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
+import numpy as np
+
 from moc.errors import ConfigError, NoGraspError
 from moc.model import DepthData, GraspData, GraspProposal, ObjectModel
 from moc.perception.grasp_quality import grasp_quality
@@ -90,13 +92,36 @@ def _ranked(
     return sorted(keyed, key=lambda k: k[0])
 
 
-def _object_top_m(depth: DepthData) -> float:
-    """The highest cell of the map's largest raised patch, 0 without one.
+# A solid block: this share of its patch's cells stands at least _SOLID_LEVEL of its top
+# high, and the patch is _SOLID_CELLS_ACROSS cells across. Lab maps (dev scans): boxes and
+# cans 0.93-1.0, a plate 0.36-0.43 (a rim round a low middle).
+_SOLID_SHARE = 0.8
+_SOLID_LEVEL = 0.6
+_SOLID_CELLS_ACROSS = 3
+_SOLID_MIN_TOP_M = 0.02  # lower, a slab is grasped at the table (a cell or two of it)
 
-    One noise spike on the table is not the object's top.
+
+def _resolved(depth: DepthData, cfg: PickConfig) -> bool:
+    """Whether the map resolves the object's section at the fingertips' height: its top
+    (the highest cell of the largest raised patch; one spike on the table is not it) at
+    least grasp_depth_m + min_grasp_z_m + min_body_m up, or a solid block lower than that.
+
+    A gelatin box lying flat is 3 cm tall, a plate 2.7 cm: by height alone the box was
+    "flat" and its grasps kept the filter's order, a corner first (3 of 3 slipped on a dev
+    robot). A block's section is its whole solid patch; a plate's is not (its rim overhangs
+    a narrower foot), nor a utensil's (a cell or two of noise).
     """
     cells = object_cells(depth.heightmap_m, GraspConfig().min_object_height_m)
-    return float(depth.heightmap_m[cells].max()) if cells.any() else 0.0
+    if not cells.any():
+        return False
+    heights = np.asarray(depth.heightmap_m)[cells]
+    top = float(heights.max())
+    if top >= cfg.grasp_depth_m + cfg.min_grasp_z_m + cfg.min_body_m:
+        return True
+    rows, cols = np.nonzero(cells)
+    across = min(int(np.ptp(rows)), int(np.ptp(cols))) + 1
+    solid = float(np.mean(heights >= _SOLID_LEVEL * top))
+    return top >= _SOLID_MIN_TOP_M and across >= _SOLID_CELLS_ACROSS and solid >= _SOLID_SHARE
 
 
 def fit_fingers(
@@ -120,10 +145,10 @@ def fit_fingers(
     if not options:
         raise ConfigError("fit_fingers needs at least one finger setting")
     # A flat object (a fork, a plate) is grasped at min_grasp_z_m, where its section is a
-    # cell or two of the map, noise included: contacts and chords read there would be the
-    # interpolation's, so the filter's order stands. Taller objects are taken grasp_depth_m
-    # below their top, through their body.
-    resolved = _object_top_m(depth) >= cfg.grasp_depth_m + cfg.min_grasp_z_m + cfg.min_body_m
+    # cell or two of the map, noise included (or a plate's rim, not what the fingers meet):
+    # contacts and chords read there would be the interpolation's, so the filter's order
+    # stands. Taller objects and solid blocks are taken through their body (_resolved).
+    resolved = _resolved(depth, cfg)
     centroid_xy_m = object_frame(depth).centre_xy_m if resolved else None
     fitted: list[tuple[_GraspKey, float, str, list[GraspProposal]]] = []
     for name, fingers in options.items():
