@@ -3,6 +3,7 @@ prior. Synthetic overhead images, so every pixel's truth is known."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -201,6 +202,23 @@ def test_a_thin_objects_footprint_is_kept_whole_when_the_inset_would_leave_nothi
     assert thin is not None
     n = thin.shape[0]
     assert thin[n // 2, n // 2] == 1.0 and thin[n // 2, n // 2 + 10] == 0.0
+
+
+def test_a_handle_narrower_than_the_inset_is_kept_whole() -> None:
+    crop, (x0_m, y0_m) = scan_crop(41, shadowed=False)
+    body = box_depth((x0_m, y0_m), (60 * M_PER_PX, 40 * M_PER_PX))
+    # A handle 8 template pixels wide (16 image pixels) sticking out along +x of the body.
+    handle = box_depth((x0_m + 42 * M_PER_PX, y0_m + 12 * M_PER_PX), (24 * M_PER_PX, 16 * M_PER_PX))
+    depth = dataclasses.replace(body, heightmap_m=np.maximum(body.heightmap_m, handle.heightmap_m))
+    mask = footprint_weights(crop, depth)
+    assert mask is not None
+    n = mask.shape[0]
+    assert mask[n // 2, n // 2] == 1.0 and mask[n // 2 + 7, n // 2] == 0.0  # the body, inset
+    # The handle, whole (the camera's image rows run against the table's y), out to its end.
+    whole = footprint_weights(crop, depth, inset_px=0)
+    assert whole is not None
+    handle_px = (slice(n // 2 - 13, n // 2 - 6), slice(n // 2 + 20, n // 2 + 32))
+    assert whole[handle_px].sum() > 50 and np.array_equal(mask[handle_px], whole[handle_px])
 
 
 def test_on_another_robots_table_only_the_objects_pixels_are_matched() -> None:

@@ -31,10 +31,10 @@ __all__ = ["footprint_weights"]
 def footprint_weights(
     crop: RegistrationCrop, depth: DepthData, *, inset_px: int = 6
 ) -> NDArray[np.float32] | None:
-    """1 on the object's pixels of the template (n, n), inset_px inside the footprint's edge,
-    0 elsewhere; the whole footprint when the inset one is too small to trust (a thin
-    object), and None when that covers too little or too much of the template's disc
-    (prepare.trusted_weights)."""
+    """1 on the object's pixels of the template (n, n), inset_px inside the footprint's edge
+    (parts narrower than that kept whole), 0 elsewhere; the whole footprint when the inset
+    one is too small to trust, and None when that covers too little or too much of the
+    template's disc (prepare.trusted_weights)."""
     grid = np.asarray(depth.heightmap_m, dtype=np.float32)
     rows, cols = np.nonzero(object_cells(grid, GraspConfig().min_object_height_m))
     if rows.size == 0:
@@ -70,7 +70,11 @@ def footprint_weights(
             cv2.fillConvexPoly(mask, hull, 1)
     if inset_px > 0:
         kernel = np.ones((2 * inset_px + 1, 2 * inset_px + 1), np.uint8)
-        inset = trusted_weights(np.asarray(cv2.erode(mask, kernel), dtype=np.uint8))
+        body = np.asarray(cv2.erode(mask, kernel), dtype=np.uint8)
+        # Parts narrower than the inset (a mug's handle, a spoon's stem) stay whole: they
+        # are what tells the object's turns apart, and an inset would erase them.
+        thin = mask & (1 - np.asarray(cv2.dilate(body, kernel), dtype=np.uint8))
+        inset = trusted_weights(body | thin)
         if inset is not None:
             return inset
     return trusted_weights(mask)
