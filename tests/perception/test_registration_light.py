@@ -190,8 +190,11 @@ def test_the_height_maps_footprint_marks_the_objects_pixels_of_a_template() -> N
     assert mask[n // 2, n // 2] == 1.0 and mask[n // 2, n // 2 + 8] == 1.0
     assert mask[n // 2, n // 2 + 12] == 0.0 and mask[n // 2 + 7, n // 2] == 0.0  # the ring
     assert mask[5, 5] == 0.0 and mask[n // 2, n - 5] == 0.0  # table, and not the noise cell
-    whole = footprint_weights(crop, box_depth((x0_m, y0_m), size_m), inset_px=0)
+    whole = footprint_weights(crop, box_depth((x0_m, y0_m), size_m), edge_px=0)
     assert whole is not None and whole[n // 2, n // 2 + 12] == 1.0  # the footprint itself
+    # On the table it was scanned on, the mask reaches 5 px past the footprint instead.
+    wide = footprint_weights(crop, box_depth((x0_m, y0_m), size_m), edge_px=-5)
+    assert wide is not None and wide[n // 2, n // 2 + 18] == 1.0 and wide[5, 5] == 0.0
     assert footprint_weights(crop, box_depth((5.0, 5.0), size_m)) is None  # nothing raised
 
 
@@ -215,7 +218,7 @@ def test_a_handle_narrower_than_the_inset_is_kept_whole() -> None:
     n = mask.shape[0]
     assert mask[n // 2, n // 2] == 1.0 and mask[n // 2 + 7, n // 2] == 0.0  # the body, inset
     # The handle, whole (the camera's image rows run against the table's y), out to its end.
-    whole = footprint_weights(crop, depth, inset_px=0)
+    whole = footprint_weights(crop, depth, edge_px=0)
     assert whole is not None
     handle_px = (slice(n // 2 - 13, n // 2 - 6), slice(n // 2 + 20, n // 2 + 32))
     assert whole[handle_px].sum() > 50 and np.array_equal(mask[handle_px], whole[handle_px])

@@ -180,16 +180,15 @@ def line_centre_m(
     table_z_m: float,
     offset_m: float,
     direction_xy: tuple[float, float] | None = None,
-    xy_offset_m: tuple[float, float] | None = None,
 ) -> tuple[float, float, NDArray[np.float64]]:
     """(centre, width, top z values) of the raised run an IR line crossed along table axis
     (or along the unit table direction direction_xy, centre measured along it).
 
     Edges lie halfway between the last reading on one level and the first on the other, at
-    the positions the published mount gives (moved by xy_offset_m, the calibrated one, when
-    given); a reading counts as raised above half the height of the run's top over the table.
+    the positions the published mount gives; a reading counts as raised above half the
+    height of the run's top over the table.
     """
-    points = beam_points_m(samples, offset_m, xy_offset_m=xy_offset_m)
+    points = beam_points_m(samples, offset_m)
     if len(points) < 10:
         raise ConfigError(f"an IR line over the calibration target got {len(points)} readings")
     along = points[:, axis] if direction_xy is None else points[:, :2] @ np.asarray(direction_xy)

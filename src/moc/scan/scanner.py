@@ -41,7 +41,6 @@ from moc.robot.calibrated import calibrated
 from moc.robot.interface import Operator, Robot
 from moc.scan.calibration import Calibration
 from moc.scan.camera_calibration import camera_centred_hand_pose, hand_T_camera_of
-from moc.scan.coarse_cross import cross_centre_xy
 from moc.scan.data import PhaseTimes, ProgressCallback, ScanConfig
 from moc.scan.plan import CropView, plan_crop_views, plan_raster_lines
 from moc.scan.self_calibration import load_or_calibrate
@@ -225,9 +224,8 @@ class _Scanner:
         # object's top is higher, and the hand would push it over before its templates and
         # height map were taken. The IR cross measures the top first (minimal scans too).
         self.clock.start("registration")
-        coarse, top_z, lines = self.coarse_cross(centre_xy_m, self.hand_T_range())
-        middle = cross_centre_xy(lines, self.cal, centre_xy_m)
-        registration = self.registration(middle, top_z_m=top_z)
+        coarse, top_z = self.coarse_top(centre_xy_m, self.hand_T_range())
+        registration = self.registration(centre_xy_m, top_z_m=top_z)
         if self.config.kind != "basic":
             return Measurements.of(crops, registration, object_top_z_m=top_z)
         return Measurements.of(crops, registration, self.raster(centre_xy_m, (coarse, top_z)))
@@ -535,14 +533,6 @@ class _Scanner:
         self, centre_xy_m: tuple[float, float], hand_T_range: Pose
     ) -> tuple[list[RangeSample], float]:
         """A fast IR cross from high up: its readings and the object's top height."""
-        coarse, top_z, _ = self.coarse_cross(centre_xy_m, hand_T_range)
-        return coarse, top_z
-
-    def coarse_cross(
-        self, centre_xy_m: tuple[float, float], hand_T_range: Pose
-    ) -> tuple[list[RangeSample], float, tuple[list[RangeSample], list[RangeSample]]]:
-        """A fast IR cross from high up: its readings, the object's top height, and the two
-        lines' readings (along x, then along y)."""
         cfg = self.config.raster
         cx, cy = centre_xy_m
         hz = self.cal.table_z_m + cfg.coarse_hand_z_m
@@ -551,16 +541,16 @@ class _Scanner:
         def hand_at(x_m: float, y_m: float) -> Pose:
             return self.beam_hand_pose(hand_T_range, x_m, y_m, hz)
 
+        coarse: list[RangeSample] = []
         self.robot.move_hand(hand_at(cx - reach, cy))
-        along_x = self.robot.sweep_range(hand_at(cx + reach, cy), speed=cfg.coarse_speed)
+        coarse += self.robot.sweep_range(hand_at(cx + reach, cy), speed=cfg.coarse_speed)
         self.robot.move_hand(hand_at(cx, cy - reach))
-        along_y = self.robot.sweep_range(hand_at(cx, cy + reach), speed=cfg.coarse_speed)
-        coarse = [*along_x, *along_y]
+        coarse += self.robot.sweep_range(hand_at(cx, cy + reach), speed=cfg.coarse_speed)
         z = self._points(coarse)[:, 2]
         if len(z) == 0:
             raise ConfigError("the coarse IR pass saw nothing: is the object in the scan area?")
         # The 98th percentile, not the max: one noisy reading must not lift the raster.
-        return coarse, float(np.percentile(z, 98)), (along_x, along_y)
+        return coarse, float(np.percentile(z, 98))
 
     def raster(
         self,

@@ -33,7 +33,12 @@ from moc.errors import (
 from moc.geometry import Pose, crane_pose, crane_yaw, wrap_angle
 from moc.model import GraspProposal, ObjectModel
 from moc.perception.grasps import object_frame, top_height_m
-from moc.perception.registration import footprint_weights, registered_frame
+from moc.perception.registration import (
+    OTHER_TABLE_EDGE_PX,
+    SAME_TABLE_EDGE_PX,
+    footprint_weights,
+    registered_frame,
+)
 from moc.robot import Robot
 from moc.tasks.servo import ServoResult, servo_to_object
 from moc.types import Fingers
@@ -408,10 +413,11 @@ def servo_at_heights(
     top = model.metadata.attributes.get("object_top_z_m")
     # The templates' object pixels, from the height map: the scanning robot's table around
     # the object would not match another robot's (registration.footprint).
+    edge = SAME_TABLE_EDGE_PX if model.metadata.robot == robot.identity else OTHER_TABLE_EDGE_PX
     masks = (
         None
         if model.depth is None
-        else [footprint_weights(crop, model.depth) for crop in model.registration]
+        else [footprint_weights(crop, model.depth, edge_px=edge) for crop in model.registration]
     )
     error: LocalizationError | None = None
     for height in heights_m:

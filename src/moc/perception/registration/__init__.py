@@ -16,7 +16,11 @@ from moc.perception.registration.config import (
     TIE_CRITERIA,
     RegistrationConfig,
 )
-from moc.perception.registration.footprint import footprint_weights
+from moc.perception.registration.footprint import (
+    OTHER_TABLE_EDGE_PX,
+    SAME_TABLE_EDGE_PX,
+    footprint_weights,
+)
 from moc.perception.registration.frames import (
     make_registration_crop,
     pixel_ray_table,
@@ -41,6 +45,8 @@ from moc.perception.registration.templates import (
 
 __all__ = [
     "CHANNEL_MODES",
+    "OTHER_TABLE_EDGE_PX",
+    "SAME_TABLE_EDGE_PX",
     "SEARCH_MODES",
     "SERVO_MAX_CUT",
     "SUPPORT_MODES",

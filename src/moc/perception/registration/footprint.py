@@ -7,10 +7,10 @@ map says where the object stands: each raised cell of its largest patch, project
 template at the table and at its top (a tall object's sides lean out from the centre), is
 the object's part of the template; the rest is not matched.
 
-The footprint is then pulled in from its edge (inset_px), not pushed out: the IR's mixed
-readings at edges already widen it by a reading or two, and the localizer's shading channel
-(a high-pass at 4 template pixels) carries the scan table's texture that far into the
-object. A ring of the old table left in the mask took a tuna can's best score on another
+On another robot's table the footprint is pulled in from its edge (edge_px > 0), not pushed
+out: the IR's mixed readings at edges already widen it by a reading or two, and the
+localizer's shading channel (a high-pass at 4 template pixels) carries the scan table's
+texture that far into the object. A ring of the old table left in the mask took a tuna can's best score on another
 robot's cloth from 0.73-0.77 (its own table) to 0.30-0.35, under the localizer's 0.45, with
 the fix still on the can; pulled in 6 px, 0.72-0.81 (dev robots 5 and 101, four heights).
 """
@@ -28,13 +28,21 @@ from moc.perception.registration.prepare import trusted_weights
 __all__ = ["footprint_weights"]
 
 
+# How far the mask's edge lies inside the footprint's (template pixels; negative: outside).
+# On the table the object was scanned on, the mask reaches a little past the footprint, for
+# the IR's and the camera's disagreement: the object's edge against that table is its
+# outline (a mug's rim). On another table that ring is the old table, so it is pulled in.
+SAME_TABLE_EDGE_PX = -5
+OTHER_TABLE_EDGE_PX = 6
+
+
 def footprint_weights(
-    crop: RegistrationCrop, depth: DepthData, *, inset_px: int = 6
+    crop: RegistrationCrop, depth: DepthData, *, edge_px: int = OTHER_TABLE_EDGE_PX
 ) -> NDArray[np.float32] | None:
-    """1 on the object's pixels of the template (n, n), inset_px inside the footprint's edge
-    (parts narrower than that kept whole), 0 elsewhere; the whole footprint when the inset
-    one is too small to trust, and None when that covers too little or too much of the
-    template's disc (prepare.trusted_weights)."""
+    """1 on the object's pixels of the template (n, n), 0 elsewhere: the footprint pulled
+    edge_px inside its edge (parts narrower than that kept whole), or pushed -edge_px out;
+    the whole footprint when the pulled-in one is too small to trust, and None when that
+    covers too little or too much of the template's disc (prepare.trusted_weights)."""
     grid = np.asarray(depth.heightmap_m, dtype=np.float32)
     rows, cols = np.nonzero(object_cells(grid, GraspConfig().min_object_height_m))
     if rows.size == 0:
@@ -68,8 +76,11 @@ def footprint_weights(
             uv_px = (n - 1) / 2.0 + px_per_ray * ahead[:, :2] / ahead[:, 2:3]
             hull = cv2.convexHull(uv_px.astype(np.float32)).astype(np.int32)
             cv2.fillConvexPoly(mask, hull, 1)
-    if inset_px > 0:
-        kernel = np.ones((2 * inset_px + 1, 2 * inset_px + 1), np.uint8)
+    if edge_px < 0:
+        kernel = np.ones((1 - 2 * edge_px, 1 - 2 * edge_px), np.uint8)
+        return trusted_weights(np.asarray(cv2.dilate(mask, kernel), dtype=np.uint8))
+    if edge_px > 0:
+        kernel = np.ones((2 * edge_px + 1, 2 * edge_px + 1), np.uint8)
         body = np.asarray(cv2.erode(mask, kernel), dtype=np.uint8)
         # Parts narrower than the inset (a mug's handle, a spoon's stem) stay whole: they
         # are what tells the object's turns apart, and an inset would erase them.
