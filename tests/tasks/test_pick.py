@@ -29,6 +29,7 @@ from moc.tasks.pick import (
     locate_and_pick,
     servo_view,
     start_gate_m,
+    template_masks,
     view_change,
 )
 from moc.tasks.place import place
@@ -268,6 +269,20 @@ def test_the_camera_look_sees_an_object_that_stayed(
     assert gone > 3 * PickConfig().look_back_min_change
     with pytest.raises(ConfigError, match="views differ in size"):
         view_change(before, before[:-1])
+
+
+def test_the_template_masks_reach_past_the_object_on_its_own_robot_only(
+    scanned: tuple[SimRobot, ObjectModel],
+) -> None:
+    robot, model = scanned
+    own = template_masks(model, robot.identity)
+    other = template_masks(model, "another-robot")
+    assert own is not None and other is not None and len(own) == len(model.registration)
+    for wide, narrow in zip(own, other, strict=True):
+        assert wide is not None and narrow is not None
+        # The other robot's mask lies inside the own one, a ring narrower all round.
+        assert np.all(narrow <= wide) and narrow.sum() < 0.8 * wide.sum()
+    assert template_masks(replace(model, depth=None), robot.identity) is None
 
 
 def test_the_servo_start_gate_widens_with_a_tall_objects_parallax() -> None:

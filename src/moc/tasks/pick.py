@@ -400,6 +400,20 @@ def start_gate_m(object_top_z_m: float | None, camera_height_m: float) -> float:
     return START_OFFSET_M * min(parallax, 2.0)
 
 
+def template_masks(
+    model: ObjectModel, robot_identity: str
+) -> list[NDArray[np.float32] | None] | None:
+    """Each template's object pixels from the model's height map (None without one): the
+    scanning robot's table around the object would not match another robot's, so on the
+    robot that scanned it the mask reaches past the footprint, elsewhere it lies inside
+    (registration.footprint)."""
+    if model.depth is None:
+        return None
+    own = model.metadata.robot == robot_identity
+    edge = SAME_TABLE_EDGE_PX if own else OTHER_TABLE_EDGE_PX
+    return [footprint_weights(crop, model.depth, edge_px=edge) for crop in model.registration]
+
+
 def servo_at_heights(
     robot: Robot, model: ObjectModel, start_xy_m: tuple[float, float], heights_m: Sequence[float]
 ) -> ServoResult:
@@ -411,14 +425,7 @@ def servo_at_heights(
     plane as a point on the table would.
     """
     top = model.metadata.attributes.get("object_top_z_m")
-    # The templates' object pixels, from the height map: the scanning robot's table around
-    # the object would not match another robot's (registration.footprint).
-    edge = SAME_TABLE_EDGE_PX if model.metadata.robot == robot.identity else OTHER_TABLE_EDGE_PX
-    masks = (
-        None
-        if model.depth is None
-        else [footprint_weights(crop, model.depth, edge_px=edge) for crop in model.registration]
-    )
+    masks = template_masks(model, robot.identity)
     error: LocalizationError | None = None
     for height in heights_m:
         gate_m = start_gate_m(float(top) if isinstance(top, int | float) else None, height)
