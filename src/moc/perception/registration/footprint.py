@@ -10,9 +10,10 @@ the object's part of the template; the rest is not matched.
 On another robot's table the footprint is pulled in from its edge (edge_px > 0), not pushed
 out: the IR's mixed readings at edges already widen it by a reading or two, and the
 localizer's shading channel (a high-pass at 4 template pixels) carries the scan table's
-texture that far into the object. A ring of the old table left in the mask took a tuna can's best score on another
-robot's cloth from 0.73-0.77 (its own table) to 0.30-0.35, under the localizer's 0.45, with
-the fix still on the can; pulled in 6 px, 0.72-0.81 (dev robots 5 and 101, four heights).
+texture that far into the object. A ring of the old table left in the mask took a tuna
+can's best score on another robot's cloth from 0.73-0.77 (its own table) to 0.30-0.35,
+under the localizer's 0.45, with the fix still on the can; pulled in 6 px, 0.72-0.81 (dev
+robots 5 and 101, four heights).
 """
 
 from __future__ import annotations
