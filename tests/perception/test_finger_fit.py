@@ -12,9 +12,11 @@ from numpy.typing import NDArray
 from moc.errors import ConfigError, NoGraspError
 from moc.model import DepthData, GraspProposal
 from moc.perception.grasps import (
+    edge_filled,
     finger_clearance_m,
     finger_offset_cells,
     fitting_proposals,
+    object_cells,
 )
 from moc.perception.heightmap import accumulate_heightmap
 from moc.tasks.fingers import fit_fingers
@@ -215,3 +217,32 @@ def test_an_empty_map_has_no_grasp_and_bad_pick_settings_are_refused() -> None:
     for bad in bads:
         with pytest.raises(ConfigError, match="grasp_friction and lever_arm_step_m"):
             PickConfig(**bad)  # type: ignore[arg-type]
+
+
+def _can_ringed_by_dropouts(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A 10 x 5.1 cm can 8 cm tall whose rounded, shiny long sides return no reading: the
+    IR lines that graze them (1 cm either side of its edge) come back empty there."""
+    height = np.where((np.abs(x) < 0.05) & (np.abs(y) < 0.0255), 0.08, 0.0)
+    grazing = (np.abs(x) < 0.055) & (np.abs(y) > 0.021) & (np.abs(y) < 0.035)
+    return np.where(grazing, np.nan, height)
+
+
+def test_cells_without_a_reading_at_an_objects_edge_count_as_its_edge() -> None:
+    """A lab scan of a potted-meat can: the slot opening 68 mm was chosen across its 51 mm
+    (the empty edge cells counted as free table) and jammed or slipped on a dev robot."""
+    depth = raster_depth(_can_ringed_by_dropouts)
+    grid = np.asarray(depth.heightmap_m)
+    assert np.isnan(grid).sum() >= 10, "the scan must have empty cells along the sides"
+    finite_rows = np.nonzero((np.nan_to_num(grid) > 0.01).any(axis=1))[0]
+    rows = np.nonzero(object_cells(grid, 0.01).any(axis=1))[0]
+    assert len(finite_rows) == 5 and len(rows) == 7  # the empty rows at both sides join it
+    filled = edge_filled(grid, 0.01)
+    assert np.isfinite(filled[rows]).all() and np.nanmax(filled) == pytest.approx(0.08, abs=0.002)
+    # Elsewhere on the table an empty cell stays unknown.
+    assert np.isnan(edge_filled(np.array([[np.nan, 0.0, 0.0], [0.0, 0.0, 0.0]]), 0.01)[0, 0])
+    # Counted as table, the empty rows let the 68 mm opening fit across the 51 mm and rank
+    # first (narrowest closing); counted as the can's edge, they are under its fingers.
+    slot2 = Fingers(closed_gap_m=0.024, open_gap_m=0.068)
+    best, grasps = fit_fingers(depth, {"slot-2": slot2, "slot-3": WIDE})[0]
+    assert best == "slot-3"
+    assert math.isclose(abs(math.sin(grasps[0].theta_rad)), 1.0, abs_tol=1e-6)  # across

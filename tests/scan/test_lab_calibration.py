@@ -3,6 +3,8 @@ IR's target is found by its top's outline, not by everything that changed around
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 
@@ -122,3 +124,22 @@ def test_the_ir_finds_the_box_itself_when_the_cameras_guess_misses_it() -> None:
         # before the lens views of the image's top corners, 5.7 -> 3.3 mm since: this
         # robot's joint errors leave ~3 mm that only a kinematic calibration would remove).
         assert float(np.median(errors)) < min(3.5, 0.7 * float(np.median(uncorrected)))
+
+
+def test_the_ir_offset_averages_the_arms_rest_error_over_views_and_lines() -> None:
+    """Each arm move rests ~1 mm off (repeatability): one camera view and two IR lines per
+    axis put it all into the offset (dev robots 201, 203, 204 with their joint zero errors
+    removed, so that the believed frame is the true one: 0.9, 0.8, 1.2 mm off the drawn
+    mount, mean 0.96); four views and four lines per axis average it (0.1, 0.4, 0.8 mm)."""
+    errors_mm = []
+    for robot_seed in (201, 203, 204):
+        drawn = SimConfig(realism="lab", robot_seed=robot_seed, seed=robot_seed)
+        flaws = drawn.resolved_imperfections()
+        still = dataclasses.replace(flaws.arm, joint_offset_rad=(0.0,) * 7)
+        flaws = dataclasses.replace(flaws, arm=still)
+        with SimRobot(dataclasses.replace(drawn, imperfections=flaws)) as robot:
+            cal = calibrate(robot, robot_id=robot.identity, operator=robot.operator)
+        assert cal.range_xy_offset_m is not None
+        off_m = np.asarray(cal.range_xy_offset_m) - np.asarray(flaws.range.mount_xyz_m[:2])
+        errors_mm.append(1000.0 * float(np.hypot(*off_m)))
+    assert max(errors_mm) < 1.0 and float(np.mean(errors_mm)) < 0.65, errors_mm

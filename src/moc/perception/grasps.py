@@ -41,6 +41,7 @@ __all__ = [
     "GRASP_ANGLES_RAD",
     "GraspConfig",
     "ObjectFrame",
+    "edge_filled",
     "filled_grid",
     "finger_clearance_m",
     "finger_offset_cells",
@@ -160,9 +161,29 @@ def largest_patch(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return np.asarray(labels == int(np.argmax(sizes)))
 
 
-def object_cells(grid_m: NDArray[np.floating], min_height_m: float) -> NDArray[np.bool_]:
-    """The object's cells of a height map (H, W): the largest patch above min_height_m."""
+def edge_filled(grid_m: NDArray[np.floating], min_height_m: float) -> NDArray[np.float32]:
+    """The height map (H, W) with each cell that has no reading but touches a raised cell
+    (8-connected, above min_height_m) set to the highest raised cell it touches; other
+    cells as they are.
+
+    The beam returns least from an object's steep, rounded or shiny sides: a lab scan of a
+    can rings it with cells without a reading, each partly over it. Left out they would
+    shrink the object by a cell on each side, and count as free table under a finger.
+    """
     grid = np.asarray(grid_m, dtype=np.float32)
+    missing = ~np.isfinite(grid)
+    if not missing.any():
+        return grid
+    with np.errstate(invalid="ignore"):
+        raised = np.where(np.isfinite(grid) & (grid > min_height_m), grid, 0.0)
+    highest = cv2.dilate(raised.astype(np.float32), np.ones((3, 3), np.uint8))
+    return np.where(missing & (highest > min_height_m), highest, grid).astype(np.float32)
+
+
+def object_cells(grid_m: NDArray[np.floating], min_height_m: float) -> NDArray[np.bool_]:
+    """The object's cells of a height map (H, W): the largest patch above min_height_m,
+    with the cells without a reading at its edge (edge_filled)."""
+    grid = edge_filled(grid_m, min_height_m)
     with np.errstate(invalid="ignore"):
         above = np.isfinite(grid) & (grid > min_height_m)
     return largest_patch(above)
@@ -333,8 +354,10 @@ def _cells_in(depth: DepthData, rect: _Rect) -> NDArray[np.bool_]:
 
 
 def _cells_max(depth: DepthData, rect: _Rect) -> float | None:
-    """The highest height-map cell in rect (_cells_in); None if none is known."""
-    values = depth.heightmap_m[_cells_in(depth, rect)]
+    """The highest height-map cell in rect (_cells_in), the object's edge cells without a
+    reading counted as its edge (edge_filled); None if none is known."""
+    grid = edge_filled(depth.heightmap_m, GraspConfig().min_object_height_m)
+    values = grid[_cells_in(depth, rect)]
     values = values[np.isfinite(values)]
     return float(values.max()) if len(values) else None
 

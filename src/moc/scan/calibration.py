@@ -56,14 +56,23 @@ class CalibrationConfig:
     # scan and detection view.
     range_xy_aside_xy_m: tuple[float, float] = (0.70, 0.75)
     range_xy_camera_height_m: float = 0.255  # camera above the table for the target's view
+    # Where the camera views the target from (xy from the patch centre; the first also takes
+    # the bare table): each view is its own arm move with its own ~1 mm rest error, and the
+    # top's centre is their mean.
+    range_xy_camera_offsets_m: tuple[tuple[float, float], ...] = (
+        (0.0, 0.0),
+        (0.012, 0.0),
+        (-0.006, 0.0104),
+        (-0.006, -0.0104),
+    )
     range_xy_hand_z_m: float = 0.15  # fingertips above the table during the IR lines
     # IR lines across the target, centred where the camera sees it: long enough to reach
     # the table on both sides of a 6 cm top despite a 1 cm error of either sensor and a first
     # look 2 cm off (a box half in the arm's shadow); 10 cm lines fell short on dark wood.
     range_xy_line_m: float = 0.14
-    # Two lines per axis, symmetric about the centre: a slightly turned box biases them in
-    # opposite directions.
-    range_xy_line_offsets_m: tuple[float, ...] = (-0.01, 0.01)
+    # Lines per axis symmetric about the centre (a slightly turned box biases them in opposite
+    # directions), four so that the arm's per-move rest error averages down.
+    range_xy_line_offsets_m: tuple[float, ...] = (-0.015, -0.005, 0.005, 0.015)
     # ~0.8 mm between readings at 30 Hz: an edge falls between two readings, so the spacing
     # bounds the error of each line's centre (0.1-0.3 mm here, ~20 s of robot time).
     range_xy_speed: float = 0.1
@@ -78,6 +87,12 @@ class CalibrationConfig:
             raise ConfigError(f"shift_m must be in [0.005, 0.1], got {self.shift_m}")
         if not 0.02 <= self.range_xy_line_m <= 0.3:
             raise ConfigError(f"range_xy_line_m must be in [0.02, 0.3], got {self.range_xy_line_m}")
+        if not self.range_xy_camera_offsets_m or any(
+            max(abs(d) for d in xy) > 0.05 for xy in self.range_xy_camera_offsets_m
+        ):
+            raise ConfigError(
+                "range_xy_camera_offsets_m needs at least one (dx, dy) view, each within 0.05 m"
+            )
         if not self.range_xy_line_offsets_m:
             raise ConfigError("range_xy_line_offsets_m needs at least one line offset")
         if not 0.0 < self.range_xy_speed <= 1.0:

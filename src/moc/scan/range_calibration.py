@@ -17,7 +17,7 @@ from moc.robot.interface import Operator, Robot
 from moc.robot.targets import box_size_of
 from moc.scan.calibration import CalibrationConfig, beam_points_m
 from moc.scan.camera_calibration import camera_centred_hand_pose
-from moc.types import Image, RangeSample
+from moc.types import CameraIntrinsics, Image, RangeSample
 
 
 def measure_table_z(
@@ -288,6 +288,60 @@ def _found_by_ir(
     return np.array([xy[0], xy[1], rough[2]])
 
 
+def _table_point_px(
+    image: Image, k: CameraIntrinsics, point_m: NDArray[np.float64]
+) -> tuple[float, float]:
+    """Pixel (u, v) where the camera of image (intrinsics k) sees the table point point_m."""
+    p = image.table_T_camera.inverse().transform_point(point_m)
+    return float(k.fx_px * p[0] / p[2] + k.cx_px), float(k.fy_px * p[1] / p[2] + k.cy_px)
+
+
+def _more_views(
+    robot: Robot, config: CalibrationConfig, camera_z_m: float, hand_T_camera: Pose
+) -> list[Image]:
+    """The target seen from every camera offset after the first (each its own arm move)."""
+    cx, cy = config.centre_xy_m
+    views = []
+    for dx, dy in config.range_xy_camera_offsets_m[1:]:
+        robot.move_hand(
+            camera_centred_hand_pose(robot, cx + dx, cy + dy, camera_z_m, 0.0, hand_T_camera)
+        )
+        views.append(robot.camera())
+    return views
+
+
+def _seen_centre_xy(
+    views: Sequence[Image],
+    first_px: tuple[float, float, float],
+    *,
+    fx_px: float,
+    top_z_m: float,
+    size: tuple[float, float, float] | None,
+) -> NDArray[np.float64]:
+    """The target top's centre on the table: the mean over views of its outline's centre.
+
+    Each view has the arm's own rest error (~1 mm at the hand): one view would put it all
+    into the offset. Without a known size only the first view's footprint centroid is used.
+    """
+    u, v, angle = first_px
+    k = replace(views[0].intrinsics, fx_px=fx_px, fy_px=fx_px)
+    if size is None:
+        return pixel_ray_table(views[0].table_T_camera, k, u, v, top_z_m)[:2]
+    centres = []
+    rough: tuple[float, float] = (u, v)
+    point: NDArray[np.float64] | None = None
+    for view in views:
+        if point is not None:
+            rough = _table_point_px(view, k, np.array([point[0], point[1], top_z_m]))
+        depth = float(view.table_T_camera.position_m[2]) - top_z_m
+        side_px = (size[0] * fx_px / depth, size[1] * fx_px / depth)
+        fu, fv, _ = fit_top_outline_px(view, rough, angle, side_px)
+        xy = pixel_ray_table(view.table_T_camera, k, fu, fv, top_z_m)[:2]
+        point = xy if point is None else point
+        centres.append(xy)
+    return np.asarray(np.mean(centres, axis=0))
+
+
 def measure_range_xy_offset(
     robot: Robot,
     operator: Operator,
@@ -302,8 +356,9 @@ def measure_range_xy_offset(
     if config.range_xy_target is None:
         raise ConfigError("range_xy_target is None: no target to measure the IR xy offset on")
     cx, cy = config.centre_xy_m
+    dx, dy = config.range_xy_camera_offsets_m[0]
     camera_z = table_z_camera_m + config.range_xy_camera_height_m
-    robot.move_hand(camera_centred_hand_pose(robot, cx, cy, camera_z, 0.0, hand_T_camera))
+    robot.move_hand(camera_centred_hand_pose(robot, cx + dx, cy + dy, camera_z, 0.0, hand_T_camera))
     bare = robot.camera()
     operator.place_object(config.range_xy_target, x_m=cx, y_m=cy, yaw_rad=0.0)
     try:
@@ -335,17 +390,25 @@ def measure_range_xy_offset(
             rough = _found_by_ir(robot, config, rough, yaw, lines)
             centres, tops, samples = _lines_across(robot, config, rough, yaw_rad=yaw, **lines)
         top_z = float(np.median(np.concatenate(tops)))
-        if size is not None:
-            # The top's outline of known size, not the centroid of everything that changed.
-            depth = float(seen.table_T_camera.position_m[2]) - top_z
-            side_px = (size[0] * fx_px / depth, size[1] * fx_px / depth)
-            u, v, _ = fit_top_outline_px(seen, (u, v), angle, side_px)
-        seen_xy = pixel_ray_table(seen.table_T_camera, k, u, v, top_z)[:2]
+        views = [seen] + (_more_views(robot, config, camera_z, hand_T_camera) if size else [])
+        seen_xy = _seen_centre_xy(views, (u, v, angle), fx_px=fx_px, top_z_m=top_z, size=size)
     finally:
         ax, ay = config.range_xy_aside_xy_m
         operator.place_object(config.range_xy_target, x_m=ax, y_m=ay, yaw_rad=0.0)
+    return _offset_from(seen_xy, centres, yaw, samples, top_z)
+
+
+def _offset_from(
+    seen_xy: NDArray[np.float64],
+    centres: list[list[float]],
+    yaw_rad: float,
+    samples: list[RangeSample],
+    top_z_m: float,
+) -> RangeXYMeasurement:
+    """The measurement from the camera's centre and the IR lines' (along the target's
+    sides, turned yaw_rad); raises ConfigError when the lines disagree."""
     # The centre along each side's direction, back in table axes.
-    c, s = float(np.cos(yaw)), float(np.sin(yaw))
+    c, s = float(np.cos(yaw_rad)), float(np.sin(yaw_rad))
     range_xy = float(np.mean(centres[0])) * np.array([c, s]) + float(
         np.mean(centres[1])
     ) * np.array([-s, c])
@@ -364,7 +427,7 @@ def measure_range_xy_offset(
         offset_xy_m=(float(error_range[0]), float(error_range[1])),
         camera_centre_xy_m=(float(seen_xy[0]), float(seen_xy[1])),
         range_centre_xy_m=(float(range_xy[0]), float(range_xy[1])),
-        top_z_m=top_z,
+        top_z_m=top_z_m,
         spread_m=spread,
         samples=tuple(samples),
     )

@@ -13,6 +13,7 @@ from moc.model import DepthData, GraspData, GraspProposal, ObjectModel
 from moc.perception.grasp_quality import grasp_quality
 from moc.perception.grasps import (
     GraspConfig,
+    edge_filled,
     finger_clearance_m,
     fitting_proposals,
     object_cells,
@@ -111,10 +112,11 @@ def _resolved(depth: DepthData, cfg: PickConfig) -> bool:
     robot). A block's section is its whole solid patch; a plate's is not (its rim overhangs
     a narrower foot), nor a utensil's (a cell or two of noise).
     """
-    cells = object_cells(depth.heightmap_m, GraspConfig().min_object_height_m)
+    min_height_m = GraspConfig().min_object_height_m
+    cells = object_cells(depth.heightmap_m, min_height_m)
     if not cells.any():
         return False
-    heights = np.asarray(depth.heightmap_m)[cells]
+    heights = edge_filled(depth.heightmap_m, min_height_m)[cells]
     top = float(heights.max())
     if top >= cfg.grasp_depth_m + cfg.min_grasp_z_m + cfg.min_body_m:
         return True
