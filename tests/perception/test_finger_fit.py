@@ -11,12 +11,15 @@ from numpy.typing import NDArray
 
 from moc.errors import ConfigError, NoGraspError
 from moc.model import DepthData, GraspProposal
+from moc.perception.grasp_quality import grasp_quality
 from moc.perception.grasps import (
     edge_filled,
     finger_clearance_m,
     finger_offset_cells,
     fitting_proposals,
     object_cells,
+    object_frame,
+    top_height_m,
 )
 from moc.perception.heightmap import accumulate_heightmap
 from moc.tasks.fingers import fit_fingers
@@ -143,7 +146,10 @@ def test_fit_fingers_puts_first_the_setting_whose_grasp_holds() -> None:
     def where(gs: list[GraspProposal]) -> list[tuple[float, float, float]]:
         return sorted((g.x_m, g.y_m, g.theta_rad) for g in gs)
 
-    assert roomy and where(grasps[: len(roomy)]) == where(roomy) and len(grasps) > len(roomy)
+    # (The filter's grasps; the centroid's own along the axes, _axis_grasps, come after.)
+    listed = set(where(fitting_proposals(can_depth, WIDE, grasp_depth_m=0.025)))
+    of_filter = [g for g in grasps if where([g])[0] in listed]
+    assert roomy and where(of_filter[: len(roomy)]) == where(roomy) and len(grasps) > len(roomy)
     assert math.hypot(grasps[0].x_m - CENTRE_XY_M[0], grasps[0].y_m - CENTRE_XY_M[1]) <= 0.006
     rim = max(roomy, key=lambda g: g.score)
     assert math.hypot(rim.x_m - CENTRE_XY_M[0], rim.y_m - CENTRE_XY_M[1]) > 0.015
@@ -246,3 +252,43 @@ def test_cells_without_a_reading_at_an_objects_edge_count_as_its_edge() -> None:
     best, grasps = fit_fingers(depth, {"slot-2": slot2, "slot-3": WIDE})[0]
     assert best == "slot-3"
     assert math.isclose(abs(math.sin(grasps[0].theta_rad)), 1.0, abs_tol=1e-6)  # across
+
+
+def _turned_box(width_m: float, length_m: float, height_m: float, yaw_rad: float) -> HeightFn:
+    """A box centred on the map, its length turned yaw_rad from +x."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+
+    def height(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        along, across = c * x + s * y, -s * x + c * y
+        inside = (np.abs(along) <= length_m / 2) & (np.abs(across) <= width_m / 2)
+        return np.where(inside, height_m, 0.0)
+
+    return height
+
+
+def test_a_box_turned_between_the_filters_angles_is_closed_across_its_own_sides() -> None:
+    """A pudding box lying flat turned 52°: the filters close at 0, 45, 90 and 135°, 7° off
+    its sides, where the widest fingers fit only at its corners, which do not hold (5 of 5
+    missed on a dev robot). A grasp at its centroid along its minor axis fits and holds
+    (ranked after those with more room: on a lab robot that took its picks 0 -> 4 of 5)."""
+    cfg = PickConfig()
+    widest = Fingers(closed_gap_m=0.062, open_gap_m=0.106)
+    depth = raster_depth(_turned_box(0.089, 0.11, 0.035, math.radians(52.0)), noise_m=0.001)
+    ((_, grasps),) = fit_fingers(depth, {"slot-4": widest})
+    centroid = object_frame(depth).centre_xy_m
+
+    def holds(grasp: GraspProposal) -> bool:
+        top = top_height_m(depth, grasp, half_span_m=widest.inner_half_span_m, half_width_m=0.01)
+        assert top is not None
+        tips_z_m = max(cfg.min_grasp_z_m, top - cfg.grasp_depth_m)
+        quality = grasp_quality(
+            depth, grasp, widest, fingertip_z_m=tips_z_m, centroid_xy_m=centroid
+        )
+        return quality.holds(widest, friction=cfg.grasp_friction, min_grip_m=cfg.min_grip_m)
+
+    filters = fitting_proposals(depth, widest, grasp_depth_m=0.025)
+    assert filters and not any(holds(g) for g in filters)
+    best = next(g for g in grasps if holds(g))
+    turn = (best.theta_rad - math.radians(142.0) + math.pi / 2) % math.pi - math.pi / 2
+    assert abs(math.degrees(turn)) < 3.0, math.degrees(best.theta_rad)
+    assert math.hypot(best.x_m - CENTRE_XY_M[0], best.y_m - CENTRE_XY_M[1]) < 0.005

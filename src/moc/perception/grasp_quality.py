@@ -32,7 +32,7 @@ from scipy.ndimage import map_coordinates
 
 from moc.errors import ConfigError
 from moc.model import DepthData, GraspProposal
-from moc.perception.grasps import filled_grid
+from moc.perception.grasps import GraspConfig, edge_filled, filled_grid
 from moc.types import Fingers
 
 __all__ = ["GraspQuality", "grasp_quality"]
@@ -111,7 +111,9 @@ def grasp_quality(
     """
     if fingers.width_m <= 0:
         raise ConfigError(f"fingers.width_m must be > 0, got {fingers.width_m}")
-    grid = filled_grid(depth.heightmap_m)
+    # The object's edge cells without a reading are its edge (edge_filled), as for the
+    # fingers' room; other empty cells take their neighbours' mean.
+    grid = filled_grid(edge_filled(depth.heightmap_m, GraspConfig().min_object_height_m))
     u = np.array([math.cos(grasp.theta_rad), math.sin(grasp.theta_rad)])  # closing axis
     v = np.array([-u[1], u[0]])  # across it
     half_open_m = fingers.open_gap_m / 2.0

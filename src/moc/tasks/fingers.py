@@ -13,6 +13,7 @@ from moc.model import DepthData, GraspData, GraspProposal, ObjectModel
 from moc.perception.grasp_quality import grasp_quality
 from moc.perception.grasps import (
     GraspConfig,
+    ObjectFrame,
     edge_filled,
     finger_clearance_m,
     fitting_proposals,
@@ -126,6 +127,39 @@ def _resolved(depth: DepthData, cfg: PickConfig) -> bool:
     return top >= _SOLID_MIN_TOP_M and across >= _SOLID_CELLS_ACROSS and solid >= _SOLID_SHARE
 
 
+def _axis_grasps(
+    depth: DepthData, fingers: Fingers, frame: ObjectFrame, score: float, cfg: PickConfig
+) -> list[GraspProposal]:
+    """Grasps at the object's centroid closing along each of its axes, those whose fingers
+    reach down beside it (with the best filter score of these fingers, score).
+
+    The filters close at 0, 45, 90 or 135° on a 1 cm grid: a box at 52° is closed 7° off its
+    sides, where its fingers fit only at its corners (a pudding box, 5 of 5 missed).
+    """
+    grasps = []
+    for axis in (frame.major_axis_rad, frame.major_axis_rad + math.pi / 2.0):
+        grasp = GraspProposal(
+            x_m=frame.centre_xy_m[0],
+            y_m=frame.centre_xy_m[1],
+            theta_rad=float(axis % math.pi),
+            score=score,
+            prior_successes=score,
+            prior_failures=1.0 - score,
+            finger_gap_m=fingers.gap_m,
+        )
+        clearance = finger_clearance_m(
+            depth,
+            grasp,
+            fingers,
+            grasp_depth_m=cfg.grasp_depth_m,
+            min_grasp_z_m=cfg.min_grasp_z_m,
+            margin_m=cfg.finger_margin_m,
+        )
+        if clearance is not None and clearance >= cfg.min_finger_clearance_m:
+            grasps.append(grasp)
+    return grasps
+
+
 def fit_fingers(
     depth: DepthData, options: Mapping[str, Fingers], *, config: PickConfig | None = None
 ) -> list[tuple[str, list[GraspProposal]]]:
@@ -151,7 +185,8 @@ def fit_fingers(
     # contacts and chords read there would be the interpolation's, so the filter's order
     # stands. Taller objects and solid blocks are taken through their body (_resolved).
     resolved = _resolved(depth, cfg)
-    centroid_xy_m = object_frame(depth).centre_xy_m if resolved else None
+    frame = object_frame(depth) if resolved else None
+    centroid_xy_m = None if frame is None else frame.centre_xy_m
     fitted: list[tuple[_GraspKey, float, str, list[GraspProposal]]] = []
     for name, fingers in options.items():
         proposals = fitting_proposals(
@@ -164,6 +199,9 @@ def fit_fingers(
         )
         if not proposals:
             continue
+        if frame is not None:
+            # After the filter's own: equal keys keep the filter's grasp.
+            proposals += _axis_grasps(depth, fingers, frame, proposals[0].score, cfg)
         ranked = _ranked(depth, fingers, proposals, centroid_xy_m, cfg)
         fitted.append((ranked[0][0], fingers.closed_gap_m, name, [g for _, g in ranked]))
     if not fitted:
