@@ -61,6 +61,22 @@ def _grasp_key(
     )
 
 
+def _clears(
+    depth: DepthData, grasp: GraspProposal, fingers: Fingers, cfg: PickConfig, *, margin_m: float
+) -> bool:
+    """Whether both open fingers, their footprints widened by margin_m, reach down beside
+    the object (finger_clearance_m at least min_finger_clearance_m)."""
+    clearance = finger_clearance_m(
+        depth,
+        grasp,
+        fingers,
+        grasp_depth_m=cfg.grasp_depth_m,
+        min_grasp_z_m=cfg.min_grasp_z_m,
+        margin_m=margin_m,
+    )
+    return clearance is not None and clearance >= cfg.min_finger_clearance_m
+
+
 def _ranked(
     depth: DepthData,
     fingers: Fingers,
@@ -74,15 +90,7 @@ def _ranked(
     for grasp in proposals:
         # A wider margin only grows the fingers' footprints: the roomy grasps are those of
         # the fitting ones that still clear the object with it.
-        clearance = finger_clearance_m(
-            depth,
-            grasp,
-            fingers,
-            grasp_depth_m=cfg.grasp_depth_m,
-            min_grasp_z_m=cfg.min_grasp_z_m,
-            margin_m=cfg.comfort_margin_m,
-        )
-        roomy = clearance is not None and clearance >= cfg.min_finger_clearance_m
+        roomy = _clears(depth, grasp, fingers, cfg, margin_m=cfg.comfort_margin_m)
         keyed.append(
             (
                 _grasp_key(
@@ -147,15 +155,7 @@ def _axis_grasps(
             prior_failures=1.0 - score,
             finger_gap_m=fingers.gap_m,
         )
-        clearance = finger_clearance_m(
-            depth,
-            grasp,
-            fingers,
-            grasp_depth_m=cfg.grasp_depth_m,
-            min_grasp_z_m=cfg.min_grasp_z_m,
-            margin_m=cfg.finger_margin_m,
-        )
-        if clearance is not None and clearance >= cfg.min_finger_clearance_m:
+        if _clears(depth, grasp, fingers, cfg, margin_m=cfg.finger_margin_m):
             grasps.append(grasp)
     return grasps
 
