@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from moc.errors import ConfigError
+from moc.errors import ConfigError, UnreachableError
+from moc.geometry import Pose
 from moc.model import read_model, validate_model, write_model
 from moc.perception.heightmap import accumulate_heightmap
 from moc.scan.basic import scan_object
-from moc.scan.data import ScanResult
+from moc.scan.data import ScanConfig, ScanResult
 from moc.scan.plan import (
     YAW_MARGIN_RAD,
     CropPlanConfig,
@@ -28,6 +29,7 @@ from moc.sim import baxter
 from moc.sim.config import SimConfig
 from moc.sim.objects import VISUAL_GROUP
 from moc.sim.robot import SimRobot
+from moc.types import Image
 
 MUG = "ycb:025_mug"
 BASIC_REFERENCE_S = 23 * 60.0
@@ -280,3 +282,38 @@ def test_raster_lines_cross_every_cell_row() -> None:
     for (a0, a1), (b0, _) in itertools.pairwise(lines):
         assert b0[0] == pytest.approx(a1[0])
         assert abs(a1[0] - a0[0]) > 0.2
+
+
+class _StiffWrist(SimRobot):
+    """A robot whose wrist cannot finish its second crop spin (a joint limit at the end)."""
+
+    spins = 0
+
+    def sweep_camera(self, waypoints: Sequence[Pose], *, speed: float = 1.0) -> list[Image]:
+        self.spins += 1
+        if self.spins == 2:
+            raise UnreachableError("the spin's last yaw is past the wrist's limit")
+        return super().sweep_camera(waypoints, speed=speed)
+
+
+def test_a_spin_the_wrist_cannot_finish_is_taken_view_by_view(
+    tmp_path: Path, scan_cache_dir: str
+) -> None:
+    # A lab robot scanning for the table setting stopped with UnreachableError: its wrist's
+    # reach, planned over the object, ended 0.8 degrees short on one spin beside it.
+    robot = _StiffWrist(SimConfig(realism="ideal", cache_dir=scan_cache_dir, seed=1))
+    crops = CropPlanConfig(gears=2, rings=((0.0, 1), (0.035, 8)))
+    try:
+        result = scan_object(
+            robot,
+            robot.operator,
+            MUG,
+            kind="minimal",
+            seed=1,
+            config=ScanConfig(crops=crops),
+            calibration_cache_dir=tmp_path / "cal",
+        )
+    finally:
+        robot.workcell.close()
+    views = plan_crop_views((0.0, 0.0), crops, np.random.default_rng(0))
+    assert robot.spins > 2 and len(result.model.crops) == len(views)

@@ -20,6 +20,7 @@ from moc.errors import (
     MultipleObjectsError,
     NoObjectError,
     ObjectTouchesBorderError,
+    UnreachableError,
 )
 from moc.geometry import Pose, crane_pose
 from moc.model import BoundingBox, Crop, RegistrationCrop
@@ -440,9 +441,19 @@ class _Scanner:
             for view in views:
                 yield self.look(view.x_m, view.y_m, cfg.camera_height_m, view.yaw_rad)
             return
-        for _, group in itertools.groupby(views, key=lambda view: view.position_index):
+        for _, spin in itertools.groupby(views, key=lambda view: view.position_index):
+            group = list(spin)
             poses = [self.camera_pose(v.x_m, v.y_m, cfg.camera_height_m, v.yaw_rad) for v in group]
-            yield from self.robot.sweep_camera(poses, speed=cfg.spin_speed)
+            try:
+                yield from self.robot.sweep_camera(poses, speed=cfg.spin_speed)
+            except UnreachableError:
+                # The wrist's reach was planned over the object; off to its side a spin can
+                # end past a joint limit: each view alone, those out of reach left out.
+                for view in group:
+                    try:
+                        yield self.look(view.x_m, view.y_m, cfg.camera_height_m, view.yaw_rad)
+                    except UnreachableError:
+                        continue
 
     def registration_crop(self, x_m: float, y_m: float, height: float) -> RegistrationCrop:
         """A registration template from a camera (yaw 0) at height above (x, y)."""
