@@ -44,6 +44,7 @@ from moc.scan.calibration import Calibration
 from moc.scan.camera_calibration import camera_centred_hand_pose, hand_T_camera_of
 from moc.scan.data import PhaseTimes, ProgressCallback, ScanConfig
 from moc.scan.plan import CropView, plan_crop_views, plan_raster_lines
+from moc.scan.reach import sweep_line
 from moc.scan.self_calibration import load_or_calibrate
 from moc.types import Image, RangeSample
 
@@ -552,11 +553,10 @@ class _Scanner:
         def hand_at(x_m: float, y_m: float) -> Pose:
             return self.beam_hand_pose(hand_T_range, x_m, y_m, hz)
 
+        cross = (((cx - reach, cy), (cx + reach, cy)), ((cx, cy - reach), (cx, cy + reach)))
         coarse: list[RangeSample] = []
-        self.robot.move_hand(hand_at(cx - reach, cy))
-        coarse += self.robot.sweep_range(hand_at(cx + reach, cy), speed=cfg.coarse_speed)
-        self.robot.move_hand(hand_at(cx, cy - reach))
-        coarse += self.robot.sweep_range(hand_at(cx, cy + reach), speed=cfg.coarse_speed)
+        for start, end in cross:
+            coarse += sweep_line(self.robot, hand_at, start, end, speed=cfg.coarse_speed)
         z = self._points(coarse)[:, 2]
         if len(z) == 0:
             raise ConfigError("the coarse IR pass saw nothing: is the object in the scan area?")
@@ -584,9 +584,8 @@ class _Scanner:
         samples: list[RangeSample] = list(coarse)
         fine_points: list[NDArray[np.float64]] = []
         speed = 0.12  # first guess; each line adjusts it to the measured reading spacing
-        for i, ((x0, y0), (x1, y1)) in enumerate(lines):
-            robot.move_hand(hand_at(x0, y0))
-            line = robot.sweep_range(hand_at(x1, y1), speed=speed, rate_hz=cfg.rate_hz)
+        for i, (start, end) in enumerate(lines):
+            line = sweep_line(robot, hand_at, start, end, speed=speed, rate_hz=cfg.rate_hz)
             samples += line
             fine_points.append(self._points(line))
             pos = np.array([s.table_T_range.position_m[:2] for s in line])
