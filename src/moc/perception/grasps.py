@@ -353,11 +353,16 @@ def _cells_in(depth: DepthData, rect: _Rect) -> NDArray[np.bool_]:
     return wide.contains(xs[None, :], ys[:, None])
 
 
-def _cells_max(depth: DepthData, rect: _Rect) -> float | None:
-    """The highest height-map cell in rect (_cells_in), the object's edge cells without a
-    reading counted as its edge (edge_filled); None if none is known."""
-    grid = edge_filled(depth.heightmap_m, GraspConfig().min_object_height_m)
-    values = grid[_cells_in(depth, rect)]
+def _edge_heights(depth: DepthData) -> NDArray[np.float32]:
+    """The map's heights (H, W) with the object's edge cells without a reading counted as
+    its edge (edge_filled): what stands where, for the fingers."""
+    return edge_filled(depth.heightmap_m, GraspConfig().min_object_height_m)
+
+
+def _cells_max(heights: NDArray[np.float32], depth: DepthData, rect: _Rect) -> float | None:
+    """The highest of heights (_edge_heights of depth) in rect (_cells_in); None if none is
+    known."""
+    values = heights[_cells_in(depth, rect)]
     values = values[np.isfinite(values)]
     return float(values.max()) if len(values) else None
 
@@ -398,14 +403,15 @@ def top_height_m(
     """
     if depth is None:
         return None
-    return _cells_max(depth, _between_rect(grasp, half_span_m, half_width_m))
+    return _cells_max(_edge_heights(depth), depth, _between_rect(grasp, half_span_m, half_width_m))
 
 
-def _top_between(depth: DepthData, grasp: GraspProposal, fingers: Fingers) -> float | None:
-    """top_height_m between these fingers (Fingers.inner_half_span_m)."""
-    return top_height_m(
-        depth, grasp, half_span_m=fingers.inner_half_span_m, half_width_m=fingers.width_m / 2
-    )
+def _top_between(
+    depth: DepthData, heights: NDArray[np.float32], grasp: GraspProposal, fingers: Fingers
+) -> float | None:
+    """top_height_m between these fingers (Fingers.inner_half_span_m), of heights."""
+    rect = _between_rect(grasp, fingers.inner_half_span_m, fingers.width_m / 2)
+    return _cells_max(heights, depth, rect)
 
 
 def finger_clearance_m(
@@ -428,12 +434,36 @@ def finger_clearance_m(
     the object down, so at a tall object's edge only the points show it. Negative: a finger
     lands on the object (a jam).
     """
-    top = _top_between(depth, grasp, fingers)
+    return _clearance(
+        depth,
+        _edge_heights(depth),
+        grasp,
+        fingers,
+        grasp_depth_m=grasp_depth_m,
+        min_grasp_z_m=min_grasp_z_m,
+        margin_m=margin_m,
+        point_noise_m=point_noise_m,
+    )
+
+
+def _clearance(
+    depth: DepthData,
+    heights: NDArray[np.float32],
+    grasp: GraspProposal,
+    fingers: Fingers,
+    *,
+    grasp_depth_m: float,
+    min_grasp_z_m: float,
+    margin_m: float,
+    point_noise_m: float = 0.015,
+) -> float | None:
+    """finger_clearance_m with the map's heights (_edge_heights) worked out once."""
+    top = _top_between(depth, heights, grasp, fingers)
     if top is None:
         return None
     z_m = max(min_grasp_z_m, top - grasp_depth_m)
     inner, outer = fingers.open_gap_m / 2.0, fingers.open_gap_m / 2.0 + fingers.thickness_m
-    heights: list[float] = []
+    under_m: list[float] = []
     for turn in (0.0, math.pi):
         finger = _Rect(
             centre_xy_m=(grasp.x_m, grasp.y_m),
@@ -441,16 +471,16 @@ def finger_clearance_m(
             along_m=(inner, outer),
             half_across_m=fingers.width_m / 2.0,
         ).grown(margin_m)
-        cells = _cells_max(depth, finger)
+        cells = _cells_max(heights, depth, finger)
         # The raster's lines are a cell apart: an edge between two lines is up to half a
         # cell nearer than the nearest line shows it, in any direction the finger turns.
         points = _points_top(depth, finger.grown(depth.cell_m / 2.0))
         if cells is not None:
-            heights.append(cells)
+            under_m.append(cells)
         if points is not None:
-            heights.append(points - point_noise_m)
+            under_m.append(points - point_noise_m)
     # A finger off the map is over the table beyond the scanned area.
-    return z_m - (max(heights) if heights else 0.0)
+    return z_m - (max(under_m) if under_m else 0.0)
 
 
 def fitting_proposals(
@@ -485,6 +515,7 @@ def fitting_proposals(
     if not patches.any():
         return []
     low_top_m = max(min_top_m, min_top_fraction * float(np.nanmax(depth.heightmap_m[patches])))
+    heights = _edge_heights(depth)
     kept: list[GraspProposal] = []
     for grasp in propose_grasps(depth, config=cfg):
         between = _cells_in(
@@ -492,11 +523,12 @@ def fitting_proposals(
         )
         if not np.any(patches & between):  # nothing but table (or a noise cell) there
             continue
-        top = _top_between(depth, grasp, fingers)
+        top = _top_between(depth, heights, grasp, fingers)
         if top is None or top < low_top_m:
             continue
-        clearance = finger_clearance_m(
+        clearance = _clearance(
             depth,
+            heights,
             grasp,
             fingers,
             grasp_depth_m=grasp_depth_m,

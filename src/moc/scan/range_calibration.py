@@ -327,19 +327,19 @@ def _seen_centre_xy(
     k = replace(views[0].intrinsics, fx_px=fx_px, fy_px=fx_px)
     if size is None:
         return pixel_ray_table(views[0].table_T_camera, k, u, v, top_z_m)[:2]
-    centres = []
-    rough: tuple[float, float] = (u, v)
-    point: NDArray[np.float64] | None = None
-    for view in views:
-        if point is not None:
-            rough = _table_point_px(view, k, np.array([point[0], point[1], top_z_m]))
+
+    def centre_xy(view: Image, rough_px: tuple[float, float]) -> NDArray[np.float64]:
+        """The top's outline centre in one view, searched near rough_px."""
         depth = float(view.table_T_camera.position_m[2]) - top_z_m
         side_px = (size[0] * fx_px / depth, size[1] * fx_px / depth)
-        fu, fv, _ = fit_top_outline_px(view, rough, angle, side_px)
-        xy = pixel_ray_table(view.table_T_camera, k, fu, fv, top_z_m)[:2]
-        point = xy if point is None else point
-        centres.append(xy)
-    return np.asarray(np.mean(centres, axis=0))
+        fu, fv, _ = fit_top_outline_px(view, rough_px, angle, side_px)
+        return pixel_ray_table(view.table_T_camera, k, fu, fv, top_z_m)[:2]
+
+    # The first view's find, seen through each other view, starts that view's search.
+    first = centre_xy(views[0], (u, v))
+    at_top = np.array([first[0], first[1], top_z_m])
+    others = [centre_xy(view, _table_point_px(view, k, at_top)) for view in views[1:]]
+    return np.asarray(np.mean([first, *others], axis=0))
 
 
 def measure_range_xy_offset(

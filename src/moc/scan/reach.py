@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 
 import numpy as np
@@ -35,15 +36,14 @@ def sweep_line(
     """
     a, b = np.asarray(start_xy_m, dtype=np.float64), np.asarray(end_xy_m, dtype=np.float64)
     along = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+
+    def run(pull_m: float) -> list[RangeSample]:
+        s, e = a + pull_m * along, b - pull_m * along
+        robot.move_hand(hand_at(float(s[0]), float(s[1])))
+        return robot.sweep_range(hand_at(float(e[0]), float(e[1])), speed=speed, rate_hz=rate_hz)
+
     pulls = np.arange(0.0, MAX_PULL_M + 1e-9, PULL_STEP_M)
-    for i, pull in enumerate(pulls):
-        s, e = a + pull * along, b - pull * along
-        try:
-            robot.move_hand(hand_at(float(s[0]), float(s[1])))
-            return robot.sweep_range(
-                hand_at(float(e[0]), float(e[1])), speed=speed, rate_hz=rate_hz
-            )
-        except UnreachableError:
-            if i == len(pulls) - 1:
-                raise
-    raise AssertionError("unreachable: the last pull re-raises")
+    for pull in pulls[:-1]:
+        with contextlib.suppress(UnreachableError):
+            return run(float(pull))
+    return run(float(pulls[-1]))  # out of reach even so: its UnreachableError names the pose
