@@ -1,7 +1,9 @@
 """Grasp-learning benchmark: pick success before and after learning, per object and algorithm.
 
 For each object (YCB found in MOC_YCB_DIR, else the packaged ones, then procedural ones) a
-fresh simulated robot scans it (basic scan), the operator puts it at a seeded pose, and the
+fresh simulated robot scans it (basic scan; in each world profile of --realism: a lab robot
+of its own per object, seed LAB_ROBOT_SEED0 + index, looking through the camera it
+calibrated, and the ideal one beside it), the operator puts it at a seeded pose, and the
 robot finds it with the model's detector. The scan's proposals are narrowed to the grasps
 whose open fingers come down beside the object, for each of Baxter's finger slots that fits
 (moc.tasks.fingers.fit_grasps). Then, on the same placement for every algorithm:
@@ -44,6 +46,8 @@ RESULTS = results_path("grasp_learning")
 ALGORITHMS = ("pcb", "thompson", "probably-good")
 OURS = "probably-good"
 TRIES = 10
+# Lab robot of object i: robot seed LAB_ROBOT_SEED0 + i (apart from benchmarks/realism.py's).
+LAB_ROBOT_SEED0 = 601
 
 
 def object_names(count: int) -> list[str]:
@@ -55,45 +59,94 @@ def object_names(count: int) -> list[str]:
 
 
 def _try(
-    robot: Any, model: Any, name: str, start: tuple[float, float], index: int
+    robot: Any, sim: Any, model: Any, name: str, start: tuple[float, float], index: int
 ) -> dict[str, Any]:
-    """One pick with proposal index: the robot's verdict, the truth, then the table made ready."""
+    """One pick with proposal index by robot (as it sees itself) on sim (the truth): the
+    robot's verdict, the truth, then the table made ready."""
     from moc.tasks.grasping import pick_with_model
     from moc.tasks.place import put_back
 
-    instance = robot.operator.instance(name)
-    result, servo = pick_with_model(robot, robot.operator, model, start, index)
-    held = robot.workcell.in_hand(instance)
+    instance = sim.operator.instance(name)
+    result, servo = pick_with_model(robot, sim.operator, model, start, index)
+    held = sim.workcell.in_hand(instance)
     if result.success and servo is not None:
         put_back(robot, result, servo, model)
     robot.open_gripper()
-    robot.operator.reset_object(name)  # the same known pose for the next try
+    sim.operator.reset_object(name)  # the same known pose for the next try
     return {"said": result.success, "truth": bool(held), "outcome": result.outcome}
 
 
-def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
+def _learn(
+    robot: Any,
+    sim: Any,
+    model: Any,
+    name: str,
+    start: tuple[float, float],
+    algorithm: str,
+    budget: int,
+    seed: int,
+    tries: int,
+) -> dict[str, Any]:
+    """One algorithm learns from the model with no attempts, then tries its grasp tries times."""
+    from moc.tasks.grasping import learn_with_model
+    from moc.tasks.learn import best_grasp_index
+
+    sim.operator.reset_object(name)
+    checks: list[dict[str, Any]] = []
+    instance = sim.operator.instance(name)
+
+    def check(number: int, result: Any) -> None:
+        checks.append({"said": result.success, "truth": bool(sim.workcell.in_hand(instance))})
+
+    learned = learn_with_model(
+        robot,
+        sim.operator,
+        model,
+        name,
+        start,
+        algorithm=algorithm,
+        budget=budget,
+        seed=seed,
+        on_attempt=check,
+    )
+    grasp = best_grasp_index(learned.model)
+    after = [_try(robot, sim, learned.model, name, start, grasp) for _ in range(tries)]
+    return {
+        "attempts": learned.attempts,
+        "not_localized": learned.not_localized,
+        "robot_time_s": round(learned.robot_time_s, 1),
+        "human_time_s": round(learned.human_time_s, 1),
+        "state": learned.state,
+        "grasp": grasp,
+        "learning_checks": checks,
+        "after": after,
+    }
+
+
+def run_object(task: tuple[int, str, int, int, bool, str]) -> dict[str, Any]:
     """Scan one object, then before / learning / after for every algorithm (in a worker)."""
     from moc.errors import MocError
-    from moc.jobs.common import place_and_detect
+    from moc.jobs.common import calibrated_station, place_and_detect
     from moc.model import GraspData
     from moc.robot import open_station
     from moc.scan.basic import scan_object
     from moc.sim.config import SimConfig
     from moc.tasks.fingers import finger_groups, fit_grasps, slot_for_gap
-    from moc.tasks.grasping import learn_with_model
-    from moc.tasks.learn import best_grasp_index
 
-    index, name, seed, budget, quick = task
+    index, name, seed, budget, quick, profile = task
     t0 = time.perf_counter()
     out: dict[str, Any] = {"object": name, "index": index}
+    # In the lab each object has its own robot, with its own drawn errors.
+    robot_seed = LAB_ROBOT_SEED0 + index if profile == "lab" else 0
+    out["robot_seed"] = robot_seed
     with tempfile.TemporaryDirectory() as cache:
-        # The ideal world only (issue 18 re-measures it in the lab one): pinned.
-        station = open_station("sim", config=SimConfig(realism="ideal", seed=seed, cache_dir=cache))
-        robot: Any = station.robot  # the SimRobot: its workcell is the truth of each try
+        config = SimConfig(realism=profile, robot_seed=robot_seed, seed=seed, cache_dir=cache)
+        station = open_station("sim", config=config)
+        sim: Any = station.robot  # the SimRobot: its workcell is the truth of each try
         try:
             scan = scan_object(
-                robot,
-                robot.operator,
+                sim,
+                sim.operator,
                 name,
                 kind="basic",
                 seed=seed,
@@ -102,48 +155,20 @@ def run_object(task: tuple[int, str, int, int, bool]) -> dict[str, Any]:
             model = dataclasses.replace(
                 scan.model, grasps=GraspData(proposals=scan.model.grasps.proposals)
             )
+            # From here the robot looks through the camera its scan calibrated.
+            station = calibrated_station(station, Path(cache) / "cal")
+            robot: Any = station.robot
             rng = np.random.default_rng([seed, index])
             start = place_and_detect(station, model, name, rng)
             model = fit_grasps(robot, model)
             out["finger_slots"] = [slot_for_gap(robot, gap) for gap, _ in finger_groups(model)]
             tries = 3 if quick else TRIES
-            before = [_try(robot, model, name, start, 0) for _ in range(tries)]
+            before = [_try(robot, sim, model, name, start, 0) for _ in range(tries)]
             out["before"] = before
-            out["algorithms"] = {}
-            for algorithm in ALGORITHMS:
-                robot.operator.reset_object(name)
-                checks: list[dict[str, Any]] = []
-                instance = robot.operator.instance(name)
-
-                def check(
-                    number: int, result: Any, checks: list[Any] = checks, instance: str = instance
-                ) -> None:
-                    held = robot.workcell.in_hand(instance)
-                    checks.append({"said": result.success, "truth": bool(held)})
-
-                learned = learn_with_model(
-                    robot,
-                    robot.operator,
-                    model,
-                    name,
-                    start,
-                    algorithm=algorithm,
-                    budget=budget,
-                    seed=seed,
-                    on_attempt=check,
-                )
-                grasp = best_grasp_index(learned.model)
-                after = [_try(robot, learned.model, name, start, grasp) for _ in range(tries)]
-                out["algorithms"][algorithm] = {
-                    "attempts": learned.attempts,
-                    "not_localized": learned.not_localized,
-                    "robot_time_s": round(learned.robot_time_s, 1),
-                    "human_time_s": round(learned.human_time_s, 1),
-                    "state": learned.state,
-                    "grasp": grasp,
-                    "learning_checks": checks,
-                    "after": after,
-                }
+            out["algorithms"] = {
+                a: _learn(robot, sim, model, name, start, a, budget, seed, tries)
+                for a in ALGORITHMS
+            }
         except MocError as error:
             out["error"] = f"{type(error).__name__}: {error}"[:300]
         finally:
@@ -197,6 +222,7 @@ def object_summary(r: dict[str, Any]) -> dict[str, Any]:
             name: {
                 "after_success": _rate(a["after"]),
                 "attempts": a["attempts"],
+                "not_localized": a["not_localized"],
                 "robot_time_s": a["robot_time_s"],
                 "human_time_s": a["human_time_s"],
                 "state": a["state"],
@@ -287,6 +313,27 @@ def print_report(per_object: list[dict[str, Any]], summary: dict[str, Any]) -> N
     print(json.dumps(summary))
 
 
+def measure(
+    args: argparse.Namespace, names: list[str], budget: int, profile: str
+) -> dict[str, Any]:
+    """Every object in one world profile: the summary, per algorithm, per object, errors."""
+    tasks = [(i, n, args.seed, budget, args.quick, profile) for i, n in enumerate(names)]
+    rows = run_objects(args, tasks)
+    ok = [r for r in rows if "error" not in r]
+    per_object = [object_summary(r) for r in ok]
+    labels = [t for r in ok for t in every_try(r)]
+    by_algorithm = {name: algorithm_summary(per_object, name) for name in ALGORITHMS}
+    return {
+        "summary": {
+            "profile": profile,
+            **make_summary(args, rows, per_object, by_algorithm, labels),
+        },
+        "by_algorithm": by_algorithm,
+        "per_object": per_object,
+        "errors": {r["object"]: r["error"] for r in rows if "error" in r},
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print a table, write benchmarks/results/grasp_learning.json."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -299,29 +346,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--quick", action="store_true", help="4 objects, budget 10, 3 tries")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--realism",
+        choices=("lab", "ideal", "both"),
+        default="both",
+        help="world profile; both: lab (the headline summary) and ideal beside it",
+    )
     args = parser.parse_args(argv)
     count, budget = (4, 10) if args.quick else (args.objects, args.budget)
     if count < 1 or budget < 1:
         parser.error("--objects and --budget must be >= 1")
     names = list(args.only) if args.only else object_names(count)
-    tasks = [(i, n, args.seed, budget, args.quick) for i, n in enumerate(names)]
+    profiles = ("lab", "ideal") if args.realism == "both" else (args.realism,)
     one_thread_per_worker()
     wall = Stopwatch()
-    rows = run_objects(args, tasks)
-    ok = [r for r in rows if "error" not in r]
-    per_object = [object_summary(r) for r in ok]
-    labels = [t for r in ok for t in every_try(r)]
-    by_algorithm = {name: algorithm_summary(per_object, name) for name in ALGORITHMS}
-    summary = {"profile": "ideal", **make_summary(args, rows, per_object, by_algorithm, labels)}
+    measured = {p: measure(args, names, budget, p) for p in profiles}
+    headline = measured[profiles[0]]
     result = {
-        "summary": summary,
-        "by_algorithm": by_algorithm,
-        "per_object": per_object,
-        "errors": {r["object"]: r["error"] for r in rows if "error" in r},
+        **headline,
+        **{f"{p}_ablation": m for p, m in measured.items() if p != profiles[0]},
         "setup": {
             "budget": budget,
             "tries_before_and_after": 3 if args.quick else TRIES,
             "algorithms": list(ALGORITHMS),
+            "profiles": list(profiles),
+            "lab_robot_seeds": f"{LAB_ROBOT_SEED0} + object index (one robot per object)",
             "success": "simulator truth (Workcell.in_hand): the gripper is closed and the object "
             "hangs off the table, lifted over 3 cm, within 12 cm of the hand across",
             "selflabel": "the robot's verdict (finger opening after lift and shake, then the "
@@ -333,7 +382,9 @@ def main(argv: list[str] | None = None) -> int:
         "wall_time_s": wall.wall_time_s(),
     }
     write_results(args.out, result)
-    print_report(per_object, summary)
+    for profile, m in measured.items():
+        print(f"== {profile}")
+        print_report(m["per_object"], m["summary"])
     print(f"wall {result['wall_time_s']} s -> {args.out}")
     return 0
 
