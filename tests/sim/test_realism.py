@@ -206,6 +206,32 @@ def test_the_lab_operator_puts_things_near_not_on_the_spot(make_robot) -> None:
     assert placed_mm < 40.0 and reset_mm > 1.0  # near, and not the same spot twice
 
 
+def _up_tilt_deg(robot, name: str) -> float:
+    """How far the object's own up axis is from the table's, degrees."""
+    pose = robot.workcell.object_pose(robot.operator.instance(name))
+    return math.degrees(math.acos(float(np.clip(pose.rotation[2, 2], -1.0, 1.0))))
+
+
+def test_asked_to_put_a_box_anywhere_a_lab_operator_sometimes_lays_it_on_a_side(
+    make_robot,
+) -> None:
+    box = "box:100x60x30"  # three different faces to rest on
+    lab = make_robot(realism="lab", robot_seed=3)
+    ideal = make_robot(realism="ideal")
+    tilts: dict[str, list[float]] = {"lab": [], "ideal": []}
+    for label, robot in (("lab", lab), ("ideal", ideal)):
+        for k in range(12):
+            robot.operator.place_anywhere(box, x_m=0.05 + 0.01 * (k % 3), y_m=0.0)
+            tilts[label].append(_up_tilt_deg(robot, box))
+            pose = robot.workcell.object_pose(robot.operator.instance(box))
+            assert abs(pose.position_m[0] - 0.06) < 0.08  # near where asked
+    assert max(tilts["ideal"]) < 2.0
+    other = [t for t in tilts["lab"] if t > 45.0]
+    assert 1 <= len(other) <= 9  # now and then, not always
+    # Physics put it down flat on a face: its up axis is along or across the table's.
+    assert all(min(abs(t - 90.0), abs(t - 180.0), t) < 5.0 for t in tilts["lab"])
+
+
 def test_the_operator_leaves_distractors_the_robot_never_scanned(make_robot) -> None:
     robot = make_robot(realism="lab", robot_seed=9)
     names = robot.operator.leave_distractors(3, seed=1)

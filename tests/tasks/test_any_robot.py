@@ -114,6 +114,9 @@ class ForwardingOperator:
     def place_object(self, name: str, *, x_m: float, y_m: float, yaw_rad: float) -> None:
         self._inner.place_object(name, x_m=x_m, y_m=y_m, yaw_rad=yaw_rad)
 
+    def place_anywhere(self, name: str, *, x_m: float, y_m: float) -> None:
+        self._inner.place_anywhere(name, x_m=x_m, y_m=y_m)
+
     def reset_object(self, name: str) -> None:
         self._inner.reset_object(name)
 

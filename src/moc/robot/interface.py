@@ -145,6 +145,11 @@ class Operator(Protocol):
         """Put the named object on the table at (x, y) with the given yaw."""
         ...
 
+    def place_anywhere(self, name: str, *, x_m: float, y_m: float) -> None:
+        """Put the named object down near (x, y) any way up and at any yaw (the robot does
+        not mind how: a person may lay it on a side)."""
+        ...
+
     def reset_object(self, name: str) -> None:
         """Put the named object back where it was last placed."""
         ...

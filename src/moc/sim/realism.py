@@ -132,6 +132,15 @@ class OperatorErrors:
     # A reset puts the object back near where it was asked to be, drawn anew each time
     # (not exactly where it last stood).
     reset_anew: bool = False
+    # Asked to put an object down any way up (SimOperator.place_anywhere), the chance a
+    # person lays it on a side or upside down rather than upright.
+    other_pose_fraction: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.other_pose_fraction <= 1.0:
+            raise ConfigError(
+                f"other_pose_fraction must be in [0, 1], got {self.other_pose_fraction}"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -223,6 +232,9 @@ LAB_OPERATOR = OperatorErrors(
     yaw_sigma_rad=math.radians(12.0),
     yaw_max_rad=math.radians(25.0),
     reset_anew=True,
+    # Not measured: a guess that one put-down in four, when the pose does not matter to the
+    # person, is not the upright one.
+    other_pose_fraction=0.25,
 )
 
 

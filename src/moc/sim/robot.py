@@ -1,4 +1,4 @@
-"""SimRobot: the moc.robot.Robot interface on the MuJoCo workcell, plus a simulated operator."""
+"""SimRobot: the moc.robot.Robot interface on the MuJoCo workcell (its operator: moc.sim.operator)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,12 @@ from moc.robot.lifecycle import Closes
 from moc.sim import baxter, camera_sweep
 from moc.sim.config import SimConfig
 from moc.sim.ik import IKSolver
+from moc.sim.operator import DISTRACTOR_SEED0, SimOperator
 from moc.sim.range_sensor import RangeSensor
 from moc.sim.workcell import Workcell
 from moc.sim.wrist_camera import WristCamera
+
+__all__ = ["DISTRACTOR_SEED0", "HOME_POSE", "SimOperator", "SimRobot"]
 from moc.types import CameraIntrinsics, Fingers, GripResult, Image, RangeSample, Workspace
 
 # Where the arm starts: a crane pose over the middle of the workspace.
@@ -31,8 +34,6 @@ _JOINT_STEP_RAD = 0.02
 _W_LIMITS = (baxter.JOINT_LOWER_RAD, baxter.JOINT_UPPER_RAD)
 # A straight-line waypoint may not jump further than this in any joint.
 _MAX_WAYPOINT_JUMP_RAD = 0.3
-# Procedural objects from this seed on are distractors: never scanned by a benchmark.
-DISTRACTOR_SEED0 = 900_000
 # The gripper reports holding when the fingers stop this much short of fully closed.
 HOLDING_MARGIN_M = 0.001
 
@@ -65,117 +66,6 @@ def joint_line(q0: FloatArray, q1: FloatArray) -> list[FloatArray]:
 def path_travel_rad(path_q: list[FloatArray]) -> FloatArray:
     """Total angle (7,) each joint travels along a waypoint path."""
     return np.asarray(np.abs(np.diff(np.asarray(path_q), axis=0)).sum(axis=0))
-
-
-class SimOperator:
-    """A simulated human beside the robot; every action advances its own human-time clock.
-
-    Times are plausible seconds for a person standing at the table: PLACE_TIME_S to pick an
-    object up from a bin and set it down at a marked spot, RESET_TIME_S to walk over, pick up a
-    knocked-over or dropped object and put it back where it was.
-    """
-
-    PLACE_TIME_S = 6.0
-    RESET_TIME_S = 10.0
-    REMOVE_TIME_S = 4.0  # pick an object up off the table and put it aside
-    # Unscrew both fingers, move them to other slots, screw them back (chosen, not measured).
-    FINGER_CHANGE_TIME_S = 120.0
-
-    def __init__(self, workcell: Workcell) -> None:
-        """An operator working on workcell."""
-        self.clock = Clock()
-        self._workcell = workcell
-        self._errors = workcell.imperfections.operator
-        self._hand = np.random.default_rng([workcell.config.seed, 43])
-        self._instances: dict[str, str] = {}
-        # Where each object was asked to go, and where it was really put.
-        self._placed: dict[str, tuple[float, float, float]] = {}
-        self._at: dict[str, tuple[float, float, float]] = {}
-        # The workcell starts with the fingers in the innermost slot.
-        self.innermost_gap_m = workcell.config.finger_closed_width_m
-
-    def instance(self, name: str) -> str:
-        """The workcell instance name of an object this operator placed (or the name itself)."""
-        if name in self._instances:
-            return self._instances[name]
-        if name in self._workcell.objects():
-            return name
-        raise ConfigError(
-            f"object {name!r} was never placed; placed: {', '.join(self._instances) or '(none)'}"
-        )
-
-    def _where(self, x_m: float, y_m: float, yaw_rad: float) -> tuple[float, float, float]:
-        """Where a person asked for (x, y, yaw) really puts the object down."""
-        e = self._errors
-        if e.place_max_m <= 0.0 and e.yaw_max_rad <= 0.0:
-            return x_m, y_m, yaw_rad
-        dx, dy = np.clip(self._hand.normal(0.0, e.place_sigma_m, 2), -e.place_max_m, e.place_max_m)
-        dyaw = float(
-            np.clip(self._hand.normal(0.0, e.yaw_sigma_rad), -e.yaw_max_rad, e.yaw_max_rad)
-        )
-        return x_m + float(dx), y_m + float(dy), yaw_rad + dyaw
-
-    def place_object(self, name: str, *, x_m: float, y_m: float, yaw_rad: float) -> None:
-        """Put the named object (library name or instance) upright at about (x, y) with
-        about yaw: exactly in the ideal world, within a person's precision in a lab."""
-        self._placed[name] = (x_m, y_m, yaw_rad)
-        x_m, y_m, yaw_rad = self._where(x_m, y_m, yaw_rad)
-        wc = self._workcell
-        if name in self._instances or name in wc.objects():
-            wc.set_object_pose(self.instance(name), wc.resting_pose(x_m, y_m, yaw_rad))
-        else:
-            self._instances[name] = wc.add_object(name, x_m=x_m, y_m=y_m, yaw_rad=yaw_rad)
-        self._at[name] = (x_m, y_m, yaw_rad)
-        self.clock.advance(self.PLACE_TIME_S)
-
-    def leave_distractors(self, count: int, *, seed: int = 0) -> list[str]:
-        """Leave count objects the robot has never scanned at free spots on the table (what a
-        lab's table has on it besides the object of interest); their instance names.
-
-        They are procedural objects from a seed range no benchmark scans (DISTRACTOR_SEED0).
-        """
-        if not 0 <= count <= 12:
-            raise ConfigError(f"leave_distractors takes 0 to 12 objects, got {count}")
-        rng = np.random.default_rng([seed, 47])
-        names = []
-        for k in range(count):
-            name = f"proc:{DISTRACTOR_SEED0 + seed * 16 + k}"
-            self._instances[name] = self._workcell.add_object(name, rng=rng)
-            names.append(self._instances[name])
-            self.clock.advance(self.PLACE_TIME_S)
-        return names
-
-    def remove_object(self, name: str) -> None:
-        """Take the named object off the table (it can be placed again later)."""
-        instance = self.instance(name)
-        self._workcell.remove_object(instance)
-        self._instances.pop(name, None)
-        self._placed.pop(name, None)
-        self._at.pop(name, None)
-        self.clock.advance(self.REMOVE_TIME_S)
-
-    def change_fingers(self, slot: str) -> None:
-        """Move the gripper's fingers to another slot (moc.sim.baxter.FINGER_SLOTS)."""
-        gap = baxter.finger_slot_gap_m(slot, innermost_closed_gap_m=self.innermost_gap_m)
-        if abs(gap - self._workcell.config.finger_closed_width_m) < 1e-9:
-            return
-        self._workcell.set_finger_closed_width(gap)
-        self.clock.advance(self.FINGER_CHANGE_TIME_S)
-
-    def reset_object(self, name: str) -> None:
-        """Put the named object back where it was last placed (in a lab: near there)."""
-        if name not in self._placed:
-            raise ConfigError(
-                f"cannot reset {name!r}: it was never placed; placed: "
-                f"{', '.join(self._placed) or '(none)'}"
-            )
-        # A person puts it back roughly where it belongs, a little differently each time;
-        # the ideal operator puts it exactly where it last stood.
-        where = self._where(*self._placed[name]) if self._errors.reset_anew else self._at[name]
-        self._at[name] = where
-        wc = self._workcell
-        wc.set_object_pose(self.instance(name), wc.resting_pose(*where))
-        self.clock.advance(self.RESET_TIME_S)
 
 
 class SimRobot(Closes):
