@@ -1,15 +1,15 @@
 """Localization benchmark: position and yaw error after visual servoing, ≥ 30 objects × 10 placements.
 
 Per object (YCB from $MOC_YCB_DIR when set, else the packaged six, plus procedural objects):
-the operator puts it at a scan spot; the robot takes 4 registration crops with the camera
-straight over the spot at camera heights 0.255..0.655 m (as the scan does) and reads the IR
-sensor once over it for the object's top (heights whose hand would hit it are skipped); it
-servos with the lowest reachable template that shows the whole object
-(moc.perception.registration.servo_template). Then, 10 times, the
-operator places the object at a random pose in the workspace (uniform x, y, yaw) and the
-robot servos starting with the hand over the operator's mark plus a uniform random offset of
-up to START_RADIUS_M (a stand-in for an object proposal's centre). Errors are scored against
-the simulator's ground truth of the registered frame's motion (never used by the robot).
+the robot scans it with its own basic scan (moc.scan.basic: the first scan calibrates the
+robot; the operator puts the object on the scan mark as precisely as the profile has it;
+the model's 4 registration crops and its height map's top), and servos with the template
+the pick would use (moc.tasks.heights.servo_height_m). Then, 10 times, the operator places
+the object at a random pose in the workspace (uniform x, y, yaw) and the robot, looking
+through the camera it calibrated, servos starting with the hand over the operator's mark
+plus a uniform random offset of up to START_RADIUS_M (a stand-in for an object proposal's
+centre). Errors are scored against the simulator's ground truth of the registered frame's
+motion from the scan spot (never used by the robot; localization_parts.placement).
 
 Baselines in the same run, on the same images:
 - single-shot: the estimate after the first view, without servoing;
@@ -17,6 +17,10 @@ Baselines in the same run, on the same images:
   run on the final servo view; plus ablations on that view (no near-tie re-ranking, the
   previous re-rankings (by worst wedge within 0.03; by the colour image's NCC), no sub-pixel
   refinement, 72 coarse rotations, square support).
+
+World profiles (--realism, both by default): the lab robot (LAB_ROBOT_SEED: its own drawn
+errors) and the ideal one run the same procedure; the lab summary is the headline, the
+ideal world's is beside it as ideal_ablation.
 
 Symmetry: the robot decides each object's rotational symmetry from its own templates at
 capture time (moc.perception.registration.detect_rotational_symmetry; the crops are centred
@@ -29,14 +33,16 @@ the template's camera and four oblique cameras; if any render differs from the u
 scored symmetry-blind (its flips count as errors).
 
 Usage: MUJOCO_GL=egl PYTHONPATH=src python benchmarks/localization.py [--quick] [--seed N]
-       [--objects NAME_SUBSTRING ...] [--placements N]
+       [--objects NAME_SUBSTRING ...] [--placements N] [--realism lab|ideal|both]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -60,31 +66,37 @@ from moc.sim.config import SimConfig
 from moc.sim.robot import SimRobot
 
 RESULTS = results_path("localization")
-# The world it measures: the ideal one only, pinned (issue 18 re-measures it in the lab one).
-PROFILE = "ideal"
+LAB_ROBOT_SEED = 701  # the lab robot (apart from the other benchmarks' robot seeds)
 
 
-def run(args: argparse.Namespace) -> dict[str, object]:
-    """Run the benchmark; returns the results document."""
+def run(args: argparse.Namespace, profile: str) -> dict[str, object]:
+    """Run the benchmark in one world profile; returns its results document."""
     rng = np.random.default_rng(args.seed)
-    # The ideal world only (issue 18 re-measures it in the lab one): pinned, not the default.
-    robot = SimRobot(SimConfig(realism=PROFILE, seed=args.seed, cache_dir=args.cache_dir))
+    robot_seed = LAB_ROBOT_SEED if profile == "lab" else 0
+    config = SimConfig(realism=profile, robot_seed=robot_seed, seed=args.seed)
+    sim = SimRobot(dataclasses.replace(config, cache_dir=args.cache_dir or config.cache_dir))
     names = select(objects(args.quick, args.seed), args.objects)
     placements = 3 if args.quick else args.placements
     localizers = {k: Localizer(c) for k, c in ABLATIONS.items()}
     rows: list[dict[str, object]] = []
     per_object: list[dict[str, object]] = []
     clock = Stopwatch()
-    for name in names:
-        t_obj = time.perf_counter()
-        scanned = scan_object(robot, name)
-        obj_rows = [placement(robot, rng, name, p, scanned, localizers) for p in range(placements)]
-        rows += obj_rows
-        per_object.append(object_summary(name, scanned, obj_rows))
-        print_object(per_object[-1], scanned, time.perf_counter() - t_obj)
-        robot.workcell.remove_object(scanned.inst)
-    robot.workcell.close()
-    return assemble(rows, per_object, names, args, clock.s())
+    with tempfile.TemporaryDirectory() as cache:
+        for name in names:
+            t_obj = time.perf_counter()
+            # The first scan calibrates the robot (cached in cache for the others).
+            robot, scanned = scan_object(sim, name, seed=args.seed, cache_dir=Path(cache))
+            obj_rows = [
+                placement(robot, sim, rng, name, p, scanned, localizers) for p in range(placements)
+            ]
+            rows += obj_rows
+            per_object.append(object_summary(name, scanned, obj_rows))
+            print_object(per_object[-1], scanned, time.perf_counter() - t_obj)
+            sim.operator.remove_object(name)
+    sim.workcell.close()
+    doc = assemble(rows, per_object, names, args, clock.s(), profile)
+    doc["robot"] = {"realism": profile, "robot_seed": robot_seed}
+    return doc
 
 
 def assemble(
@@ -93,6 +105,7 @@ def assemble(
     names: list[str],
     args: argparse.Namespace,
     wall_s: float,
+    profile: str,
 ) -> dict[str, object]:
     """The results document with its summary."""
     ok = [r for r in rows if "pos_err_mm" in r]
@@ -111,7 +124,7 @@ def assemble(
 
     ablation = ablation_summary(ok)
     summary = {
-        "profile": PROFILE,
+        "profile": profile,
         "command": "benchmarks/localization.py " + " ".join(sys.argv[1:]),
         "objects": len(names),
         "placements": len(rows),
@@ -164,16 +177,26 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--cache-dir", default=None)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--realism",
+        choices=("lab", "ideal", "both"),
+        default="both",
+        help="world profile; both: lab (the headline summary) and ideal beside it",
+    )
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     args = parse_args(argv)
-    doc = run(args)
-    s = doc["summary"]
-    assert isinstance(s, dict)
-    print_summary(s)
+    profiles = ("lab", "ideal") if args.realism == "both" else (args.realism,)
+    docs = {p: run(args, p) for p in profiles}
+    doc = {**docs[profiles[0]], **{f"{p}_ablation": d for p, d in docs.items() if p != profiles[0]}}
+    for profile, d in docs.items():
+        s = d["summary"]
+        assert isinstance(s, dict)
+        print(f"== {profile}")
+        print_summary(s)
     write_results(args.out, doc, indent=1, default=float)
     print(f"\nwrote {args.out}")
     return 0

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from moc.errors import LocalizationError
 from moc.geometry import Pose
 from moc.model import RegistrationCrop
 from moc.perception.registration import Localizer, RegistrationConfig
-from moc.sim.robot import SimRobot
+from moc.robot.interface import Robot
 
-from .scoring import errors, yaw_modulo_deg
+from .scoring import yaw_modulo_deg
 
 ABLATIONS: dict[str, RegistrationConfig] = {
     "ours": RegistrationConfig(),
@@ -28,9 +29,9 @@ ABLATIONS: dict[str, RegistrationConfig] = {
 
 
 def final_view_ablations(
-    robot: SimRobot,
+    robot: Robot,
     crop: RegistrationCrop,
-    truth: Pose,
+    score: Callable[[Pose], tuple[float, float]],
     scored_order: int,
     localizers: dict[str, Localizer],
 ) -> dict[str, dict[str, float]]:
@@ -41,7 +42,7 @@ def final_view_ablations(
         t1 = time.perf_counter()
         try:
             reg = loc.locate(final_image, [crop])
-            pe, ye_raw = errors(reg.table_T_object(yaw_if_undefined_rad=reg.camera_yaw_rad), truth)
+            pe, ye_raw = score(reg.table_T_object(yaw_if_undefined_rad=reg.camera_yaw_rad))
             ye_mod = yaw_modulo_deg(ye_raw, scored_order)
             ye = float("nan") if ye_mod is None else ye_mod
         except LocalizationError:

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from moc.errors import MocError
+from moc.geometry import Pose, crane_pose
+from moc.jobs.common import REACH_Z_M
 from moc.perception.registration import Localizer, registered_frame
+from moc.robot.interface import Robot
 from moc.sim.baxter import WORKSPACE
 from moc.sim.robot import SimRobot
+from moc.sim.truth import SimTruth
 from moc.tasks.servo import servo_to_object
 
 from .methods import final_view_ablations
@@ -21,23 +26,49 @@ START_RADIUS_M = 0.03
 MARGIN_M = 0.03  # placements stay this far inside WORKSPACE
 
 
+def gripper_scorer(
+    sim: SimRobot, motion: Pose, scanned: Scanned, k: int
+) -> Callable[[Pose], tuple[float, float]]:
+    """(position error mm of the gripper sent to an estimate, yaw error deg) for estimates
+    of an object moved by motion since the scan, registered with template k."""
+    truth = SimTruth(sim)
+    target = motion.transform_point(np.asarray(scanned.reached_m[k]))
+    frame = motion @ registered_frame(scanned.crops[k])
+
+    def score(estimate: Pose) -> tuple[float, float]:
+        x_m, y_m = (float(v) for v in estimate.position_m[:2])
+        reached = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+        _, yaw_deg = errors(estimate, frame)
+        return 1000.0 * math.hypot(target[0] - reached[0], target[1] - reached[1]), yaw_deg
+
+    return score
+
+
 def placement(
-    robot: SimRobot,
+    robot: Robot,
+    sim: SimRobot,
     rng: np.random.Generator,
     name: str,
     p: int,
     scanned: Scanned,
     localizers: dict[str, Localizer],
 ) -> dict[str, object]:
-    """The operator places the object at random; the robot servos to it from near the mark."""
+    """The operator places the object at random; the robot servos to it from near the mark
+    (robot acts and sees; sim is the same simulated robot, for its operator and the truth).
+
+    The position error is the gripper's: where the hand truly goes sent to the estimate,
+    against where it truly went sent over the registered frame at scan time, moved with the
+    object since (the robot acts in its own frame, which a lab arm's joint errors put a few
+    mm off the world's; moc.jobs.common.truth_errors scores the jobs the same way). In the
+    ideal world both are the frames themselves."""
     x = float(rng.uniform(WORKSPACE.x_min_m + MARGIN_M, WORKSPACE.x_max_m - MARGIN_M))
     y = float(rng.uniform(WORKSPACE.y_min_m + MARGIN_M, WORKSPACE.y_max_m - MARGIN_M))
     yaw = float(rng.uniform(-math.pi, math.pi))
-    robot.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
+    sim.operator.place_object(name, x_m=x, y_m=y, yaw_rad=yaw)
     r = START_RADIUS_M * math.sqrt(float(rng.uniform()))
     a = float(rng.uniform(-math.pi, math.pi))
     start = (x + r * math.cos(a), y + r * math.sin(a))
-    now_T_object = robot.workcell.object_pose(scanned.inst)
+    now_T_object = sim.workcell.object_pose(scanned.inst)
     row: dict[str, object] = {
         "object": name,
         "placement": p,
@@ -61,10 +92,12 @@ def placement(
     except MocError as exc:
         row.update(failed=f"{type(exc).__name__}: {exc}")
         return row
-    k = res.registration.template_index
-    truth = now_T_object @ scanned.scan_T_object.inverse() @ registered_frame(crops[k])
-    pos, yaw_raw = errors(res.table_T_object, truth)
-    pos1, yaw1_raw = errors(res.estimates[0], truth)
+    # The servo's one template: the crop nearest its height (its registration's index
+    # counts in that one-template list).
+    k = min(range(len(crops)), key=lambda i: abs(crops[i].height_m - scanned.servo_h))
+    score = gripper_scorer(sim, now_T_object @ scanned.scan_T_object.inverse(), scanned, k)
+    pos, yaw_raw = score(res.table_T_object)
+    pos1, yaw1_raw = score(res.estimates[0])
     row.update(
         pos_err_mm=pos,
         yaw_err_deg=yaw_modulo_deg(yaw_raw, scanned.scored_order),
@@ -80,5 +113,5 @@ def placement(
         robot_time_s=res.robot_time_s,
         wall_time_s=wall,
     )
-    row.update(final_view_ablations(robot, crops[k], truth, scanned.scored_order, localizers))
+    row.update(final_view_ablations(robot, crops[k], score, scanned.scored_order, localizers))
     return row

@@ -131,9 +131,13 @@ def print_summary(s: dict[str, Any]) -> None:
         f"converged {s['converged_fraction']:.2f}"
     )
     print("\nfinal-view ablation (same image, camera over the object):")
+
+    def num(value: object, digits: int = 3) -> str:
+        return "-" if not isinstance(value, int | float) else f"{value:.{digits}f}"
+
     for key, v in s["final_view_ablation"].items():
         print(
-            f"  {key:16s} pos med {v['pos_err_mm_median']:.3f} p95 {v['pos_err_mm_p95']:.3f} mm"
-            f"  yaw med {v['yaw_err_deg_median']:.3f} p95 {v['yaw_err_deg_p95']:.3f} deg"
-            f"  {v['ms_median']:.0f} ms"
+            f"  {key:16s} pos med {num(v['pos_err_mm_median'])} p95 {num(v['pos_err_mm_p95'])} mm"
+            f"  yaw med {num(v['yaw_err_deg_median'])} p95 {num(v['yaw_err_deg_p95'])} deg"
+            f"  {num(v['ms_median'], 0)} ms"
         )

@@ -1,49 +1,20 @@
-"""The benchmark's objects, and each one as the robot captures it at the scan spot."""
+"""The benchmark's objects, and each one as the robot's own scan captures it."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
+from pathlib import Path
 
 from moc.geometry import Pose, crane_pose
+from moc.jobs.common import REACH_Z_M
 from moc.model import RegistrationCrop
-from moc.perception.registration import servo_template
-from moc.sim.baxter import WORKSPACE_MAX_HAND_Z_M, hand_T_camera, hand_T_range
+from moc.perception.registration import registered_frame
+from moc.robot.interface import Robot
 from moc.sim.robot import SimRobot
+from moc.sim.truth import SimTruth
 from moc.sim.ycb import available_ycb_objects
-from moc.tasks.servo import capture_registration_crops
 
 from .symmetry import judge_symmetry
-
-SCAN_XY_M = (0.03, -0.03)
-CAMERA_HEIGHTS_M = tuple(float(h) for h in np.linspace(0.255, 0.655, 4))
-CLEARANCE_M = 0.04  # hand above the object's top while servoing
-
-IR_HAND_Z_M = 0.40  # hand height for the IR reading over the scan spot
-IR_MAX_M = 0.4  # the sensor's range (moc.sim.baxter.RANGE_MAX_M)
-
-
-def ir_origin_z_m() -> float:
-    """Height of the IR sensor's origin with the hand at IR_HAND_Z_M in a crane pose."""
-    return IR_HAND_Z_M + float(
-        (crane_pose(0.0, 0.0, 0.0, 0.0).rotation @ hand_T_range.position_m)[2]
-    )
-
-
-def object_top_m(robot: SimRobot) -> float | None:
-    """Object top height from IR readings with the range sensor over the scan spot."""
-    hand_z = IR_HAND_Z_M
-    yaw = 0.0
-    probe = crane_pose(0.0, 0.0, 0.0, yaw)
-    off = probe.rotation @ hand_T_range.position_m
-    robot.move_hand(crane_pose(SCAN_XY_M[0] - off[0], SCAN_XY_M[1] - off[1], hand_z, yaw))
-    readings = [r for r in (robot.range_m() for _ in range(5)) if r is not None]
-    if not readings:
-        return None
-    origin_z = hand_z + float(off[2])
-    return origin_z - float(np.median(readings))
 
 
 def objects(quick: bool, seed: int) -> list[str]:
@@ -72,48 +43,53 @@ class Scanned:
     """One object as the robot captured it at the scan spot: templates, symmetry, servo height."""
 
     inst: str
-    top: float | None  # the IR sensor's reading of the object's top (None: no reading)
+    top: float | None  # the object's top as the scan's height map has it (None: unknown)
     crops: list[RegistrationCrop]
     scan_T_object: Pose  # the simulator's pose of the object at the scan spot (for scoring)
     judged: dict[str, object]  # judge_symmetry's verdict on the declared symmetry
     order: int  # the symmetry the model records
     scored_order: int  # the symmetry yaw is scored modulo
+    # Per crop: where the hand truly went (x, y, z) sent over its registered frame at scan
+    # time, the spot a later estimate's hand should reach once moved with the object.
+    reached_m: tuple[tuple[float, float, float], ...]
     servo_h: float  # the servo template's camera height
 
 
-def scan_object(robot: SimRobot, name: str) -> Scanned:
-    """Place the object at the scan spot; its top, registration crops and servo template."""
-    robot.operator.place_object(name, x_m=SCAN_XY_M[0], y_m=SCAN_XY_M[1], yaw_rad=0.0)
-    inst = robot.operator.instance(name)
-    # The IR reading first: a camera height whose hand would hit the object is skipped
-    # (a tall box knocked over by the lowest view would ruin the scan).
-    top = object_top_m(robot)
-    # No reading: nothing within the sensor's 0.4 m of its origin, so the top is lower.
-    top_used = (ir_origin_z_m() - IR_MAX_M) if top is None else top
-    safe = [h for h in CAMERA_HEIGHTS_M if h - 0.105 >= top_used + CLEARANCE_M]
-    safe = safe or [CAMERA_HEIGHTS_M[-1]]
-    crops = capture_registration_crops(
-        robot,
-        hand_T_camera,
-        x_m=SCAN_XY_M[0],
-        y_m=SCAN_XY_M[1],
-        camera_heights_m=safe,
-        camera_x_yaw_rad=math.pi,
+def scan_object(sim: SimRobot, name: str, *, seed: int, cache_dir: Path) -> tuple[Robot, Scanned]:
+    """The robot's own basic scan of the object at the scan spot (moc.scan.basic: it
+    calibrates first, once per robot, and the operator puts the object down as precisely as
+    the profile has it); the robot as it sees itself from then on and the object's crops,
+    symmetry and servo template. sim is the simulated robot, for the truth."""
+    from moc.robot.calibrated import calibrated
+    from moc.scan.basic import scan_object as robot_scan
+    from moc.scan.calibration import calibration_path, load_calibration
+    from moc.tasks.heights import servo_height_m
+
+    result = robot_scan(
+        sim, sim.operator, name, kind="basic", seed=seed, calibration_cache_dir=cache_dir
     )
-    scan_T_object = robot.workcell.object_pose(inst)
-    judged = judge_symmetry(robot, inst, crops[0])
+    model = result.model
+    robot = calibrated(sim, load_calibration(calibration_path(cache_dir, sim.identity)).camera)
+    inst = sim.operator.instance(name)
+    crops = sorted(model.registration, key=lambda c: c.height_m)
+    judged = judge_symmetry(sim, inst, crops[0])
     order = crops[0].rotational_symmetry
-    # Servo with the lowest reachable template that shows the whole object
-    # (moc.perception.registration.servo_template): the finest that sees all of it.
-    reachable = [c for c in crops if c.height_m - 0.105 <= WORKSPACE_MAX_HAND_Z_M] or crops[:1]
-    return Scanned(
+    truth = SimTruth(sim)
+    reached = []
+    for crop in crops:
+        x_m, y_m = (float(v) for v in registered_frame(crop).position_m[:2])
+        hand = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+        reached.append((float(hand[0]), float(hand[1]), float(hand[2])))
+    top = model.metadata.attributes.get("object_top_z_m")
+    return robot, Scanned(
         inst=inst,
-        top=top,
+        top=float(top) if isinstance(top, int | float) else None,
         crops=crops,
-        scan_T_object=scan_T_object,
+        scan_T_object=sim.workcell.object_pose(inst),
         judged=judged,
         order=order,
         # A symmetry the object does not really have must not excuse flips: score raw.
         scored_order=order if judged["true"] in (None, True) else 1,
-        servo_h=reachable[servo_template(reachable)].height_m,
+        servo_h=servo_height_m(robot, model),
+        reached_m=tuple(reached),
     )
