@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import multiprocessing as mp
 import os
 import sys
 import tempfile
@@ -48,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import Stopwatch, machine_line, results_path, write_results
+from common import Stopwatch, machine_line, one_thread_per_worker, results_path, write_results
 from localization_parts.methods import ABLATIONS
 from localization_parts.placement import START_RADIUS_M, placement
 from localization_parts.report import (
@@ -69,33 +70,58 @@ RESULTS = results_path("localization")
 LAB_ROBOT_SEED = 701  # the lab robot (apart from the other benchmarks' robot seeds)
 
 
-def run(args: argparse.Namespace, profile: str) -> dict[str, object]:
-    """Run the benchmark in one world profile; returns its results document."""
-    rng = np.random.default_rng(args.seed)
+_WORKER: dict[str, object] = {}
+
+
+def _worker_init(profile: str, seed: int, cache_dir: str | None, cal_root: str) -> None:
+    """One simulated robot per worker process (the same drawn robot in every worker), with
+    its own calibration folder: its first scan calibrates it."""
     robot_seed = LAB_ROBOT_SEED if profile == "lab" else 0
-    config = SimConfig(realism=profile, robot_seed=robot_seed, seed=args.seed)
-    sim = SimRobot(dataclasses.replace(config, cache_dir=args.cache_dir or config.cache_dir))
+    config = SimConfig(realism=profile, robot_seed=robot_seed, seed=seed)
+    _WORKER["sim"] = SimRobot(dataclasses.replace(config, cache_dir=cache_dir or config.cache_dir))
+    _WORKER["cal"] = tempfile.mkdtemp(prefix="worker-", dir=cal_root)
+    _WORKER["localizers"] = {k: Localizer(c) for k, c in ABLATIONS.items()}
+
+
+def run_object(
+    task: tuple[int, str, int, int],
+) -> tuple[dict[str, object], list[dict[str, object]]]:
+    """Scan one object and servo to it at its placements (in a worker): (summary, rows)."""
+    index, name, seed, placements = task
+    sim = _WORKER["sim"]
+    assert isinstance(sim, SimRobot)
+    localizers = _WORKER["localizers"]
+    assert isinstance(localizers, dict)
+    rng = np.random.default_rng([seed, index])  # the same placements whatever the workers
+    t_obj = time.perf_counter()
+    robot, scanned = scan_object(sim, name, seed=seed, cache_dir=Path(str(_WORKER["cal"])))
+    rows = [placement(robot, sim, rng, name, p, scanned, localizers) for p in range(placements)]
+    summary = object_summary(name, scanned, rows)
+    print_object(summary, scanned, time.perf_counter() - t_obj)
+    sim.operator.remove_object(name)
+    return summary, rows
+
+
+def run(args: argparse.Namespace, profile: str) -> dict[str, object]:
+    """Run the benchmark in one world profile over --workers processes; its document."""
     names = select(objects(args.quick, args.seed), args.objects)
     placements = 3 if args.quick else args.placements
-    localizers = {k: Localizer(c) for k, c in ABLATIONS.items()}
-    rows: list[dict[str, object]] = []
-    per_object: list[dict[str, object]] = []
+    tasks = [(i, n, args.seed, placements) for i, n in enumerate(names)]
     clock = Stopwatch()
-    with tempfile.TemporaryDirectory() as cache:
-        for name in names:
-            t_obj = time.perf_counter()
-            # The first scan calibrates the robot (cached in cache for the others).
-            robot, scanned = scan_object(sim, name, seed=args.seed, cache_dir=Path(cache))
-            obj_rows = [
-                placement(robot, sim, rng, name, p, scanned, localizers) for p in range(placements)
-            ]
-            rows += obj_rows
-            per_object.append(object_summary(name, scanned, obj_rows))
-            print_object(per_object[-1], scanned, time.perf_counter() - t_obj)
-            sim.operator.remove_object(name)
-    sim.workcell.close()
+    one_thread_per_worker()
+    context = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory() as cal_root:
+        init = (profile, args.seed, args.cache_dir, cal_root)
+        with context.Pool(args.workers, initializer=_worker_init, initargs=init) as pool:
+            done = pool.map(run_object, tasks, chunksize=1)
+    per_object = [summary for summary, _ in done]
+    rows = [row for _, object_rows in done for row in object_rows]
     doc = assemble(rows, per_object, names, args, clock.s(), profile)
-    doc["robot"] = {"realism": profile, "robot_seed": robot_seed}
+    doc["robot"] = {
+        "realism": profile,
+        "robot_seed": LAB_ROBOT_SEED if profile == "lab" else 0,
+        "note": "one simulated robot per worker, the same drawn one; each calibrates itself",
+    }
     return doc
 
 
@@ -176,6 +202,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--objects", nargs="*", default=None, help="only objects whose name contains one of these"
     )
     parser.add_argument("--cache-dir", default=None)
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument(
         "--realism",
