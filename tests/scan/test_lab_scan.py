@@ -36,5 +36,9 @@ def test_a_lab_robot_scans_a_mug_on_worn_wood() -> None:
     # The IR raster crossed the mug (8-9 cm tall), not bare wood.
     assert model.depth is not None and 0.075 < float(np.nanmax(model.depth.heightmap_m)) < 0.1
     assert model.grasps.proposals
+    # The model's top is the rim's, though the quick IR cross may have missed the rim (it
+    # drops out and mixes there): the servo and the pick's start gate plan with it.
+    top = model.metadata.attributes["object_top_z_m"]
+    assert isinstance(top, float) and 0.075 < top < 0.1
     # The bare look before the operator put the can down is the locate's robot time.
     assert data.phases["place"].robot_time_s == 0.0 and data.phases["place"].human_time_s > 0

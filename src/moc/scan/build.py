@@ -56,6 +56,24 @@ def _depth(data: ScanData, config: BuildConfig) -> DepthData | None:
     return hmap.to_depth_data(points.astype(np.float32))
 
 
+def _object_top_m(data: ScanData, depth: DepthData | None) -> float | None:
+    """The object's top above the table: the scan's first measure (the coarse IR cross), or
+    the height map's highest cell when it is higher.
+
+    A lab IR beam drops out or mixes on a mug's thin, steep rim: a quick cross over it can
+    miss the rim entirely (a lab mug's top read 2-3 cm, its rim 8 cm) where the raster,
+    crossing it on every line, has it; each cell is a median of its readings, so noise
+    does not lift it (the single highest readings of a raster stand about 1 cm high).
+    """
+    first = (
+        None if data.object_top_z_m is None else data.object_top_z_m - data.calibration.table_z_m
+    )
+    if depth is None or not np.isfinite(depth.heightmap_m).any():
+        return None if first is None else float(first)
+    mapped = float(np.nanmax(depth.heightmap_m))
+    return mapped if first is None else float(max(first, mapped))
+
+
 def _detector_cache(data: ScanData, detector: Detector) -> DetectorCache:
     rows: dict[str, list[np.ndarray]] = {name: [] for name in PART_NAMES}
     for crop in data.crops:
@@ -115,8 +133,9 @@ def build_model(
             "measured_in_this_scan": data.calibrated_now,
         },
     }
-    if data.object_top_z_m is not None:
-        attributes["object_top_z_m"] = float(data.object_top_z_m - cal.table_z_m)
+    top = _object_top_m(data, depth)
+    if top is not None:
+        attributes["object_top_z_m"] = top
     attributes.update(extra_attributes or {})
     metadata = ModelMetadata(
         name=name or data.object_name,
