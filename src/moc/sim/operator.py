@@ -94,19 +94,13 @@ class SimOperator:
         a person in a lab now and then lays it on a side or upside down (the profile's
         other_pose_fraction), and physics brings it to rest in whatever pose it falls into;
         the ideal operator sets it upright."""
-        yaw = float(self._hand.uniform(-math.pi, math.pi))
-        x_m, y_m, yaw = self._where(x_m, y_m, yaw)
-        if name not in self._instances and name not in self._workcell.objects():
-            self._instances[name] = self._workcell.add_object(name, x_m=x_m, y_m=y_m, yaw_rad=yaw)
-        instance = self.instance(name)
-        self._placed[name] = (x_m, y_m, yaw)
-        self._at[name] = (x_m, y_m, yaw)
+        self.place_object(
+            name, x_m=x_m, y_m=y_m, yaw_rad=float(self._hand.uniform(-math.pi, math.pi))
+        )
         if float(self._hand.uniform()) < self._errors.other_pose_fraction:
             tip = _TIPS[int(self._hand.integers(len(_TIPS)))]
-            self._workcell.set_object_pose(instance, self._dropped(instance, x_m, y_m, yaw, tip))
-        else:
-            self._workcell.set_object_pose(instance, self._workcell.resting_pose(x_m, y_m, yaw))
-        self.clock.advance(self.PLACE_TIME_S)
+            instance = self.instance(name)
+            self._workcell.set_object_pose(instance, self._dropped(instance, *self._at[name], tip))
 
     def _dropped(self, instance: str, x_m: float, y_m: float, yaw_rad: float, tip: Pose) -> Pose:
         """The object turned by tip then yaw_rad, its lowest corner 5 mm over the table."""
