@@ -113,10 +113,15 @@ def at_strength(strength: float, runs: int, noise: float, budgets: list[int]) ->
     return {"algorithms": table, "best": best, "versus": comparison}
 
 
+# Simulated payouts only: no robot, so neither world profile applies.
+WORLD = "none (simulated bandit arms: no robot, so no lab/ideal world profile)"
+
+
 def make_summary(per_strength: dict[str, Any], budgets: list[int]) -> dict[str, Any]:
     """The robot's prior strength (e = 1) in full; the comparisons at every strength."""
     robot = per_strength["1"]
     return {
+        "world": WORLD,
         "budgets": budgets,
         "p_good": {name: robot["algorithms"][name]["p_good"] for name in BANDITS},
         "best": robot["best"],

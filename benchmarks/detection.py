@@ -4,9 +4,9 @@ Objects: every YCB object found (MOC_YCB_DIR, else the six packaged ones), then 
 objects proc:0, proc:1, ... Per object, training crops mimic the basic scan (camera 0.40 m
 above the table, 8 yaw gears perturbed ±22.5°, view centres within 7 cm); held-out crops
 come from other positions (within 10 cm), any yaw, heights 0.35-0.45 m, changed lighting and
-the object moved to a new pose on the table. Crops are rendered by moc.sim.views: the wrist
-camera model placed directly (no arm motion simulated), boxes from the projected ground-truth
-bounding box (or the proposal pipeline with --crop proposal). The detector's settings are
+the object moved to a new pose on the table. Views are taken by a simulated robot's own
+calibrated wrist camera, its arm sent to each pose (detection_parts.camera), boxes from the
+robot's proposals (or the projected ground-truth bounding box with --crop truth). The detector's settings are
 chosen on a separate dev split of held-out views (6 per object), then scored once on the
 test split. A held-out view whose object box is cut by the frame border gets the robot's
 second look (moc.tasks.scene): one more view centred over that box, counted in the output.
@@ -19,6 +19,12 @@ are chosen on the mean of dev top-1 at N = 100 and N = 1000, each with the index
 scored with (a coordinate search from DetectorConfig's defaults, on per-block similarities).
 Also scored on the same crops: colour only, words only, without the shape blocks, and the
 previous default detector (words, hard 16 x 16 colour cells, size).
+
+World profiles (--realism, both by default): "lab" takes the views with five lab robots,
+one per table surface (each its own drawn camera, arm and table; objects shared among them
+round-robin), "ideal" with the ideal robot; each profile chooses its settings on its own
+dev split and is scored on its test split. The lab summary is the headline, the ideal
+world's is beside it as ideal_ablation.
 
     MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/detection.py [--quick]
 
@@ -35,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from common import Stopwatch, machine_info, results_path, write_results
+from detection_parts.camera import view_robots
 from detection_parts.plan import Plan, make_plan, render_tasks
 from detection_parts.report import describe_settings, print_report
 from detection_parts.scoring import score_size, utensil_confusion
@@ -72,6 +79,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument(
+        "--realism",
+        choices=("lab", "ideal", "both"),
+        default="both",
+        help="world profile; both: lab (the headline summary) and ideal beside it",
+    )
+    parser.add_argument(
         "--save-cache",
         type=Path,
         default=None,
@@ -85,7 +98,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def make_summary(
-    args: argparse.Namespace, plan: Plan, per_n: dict[int, dict[str, Any]], utensil_top1: float
+    args: argparse.Namespace,
+    plan: Plan,
+    per_n: dict[int, dict[str, Any]],
+    utensil_top1: float,
+    realism: str,
 ) -> dict[str, Any]:
     """The headline numbers (None for an N not measured)."""
 
@@ -94,7 +111,7 @@ def make_summary(
 
     full = per_n[plan.full_n]
     summary = {
-        "profile": "ideal",  # views rendered in the ideal workcell (detection_parts.views)
+        "profile": realism,
         "top1_n10": per_n[10]["top1"],
         "top1_n100": at(100, "top1"),
         "top1_n1000": at(1000, "top1"),
@@ -118,13 +135,17 @@ def make_summary(
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark, print a table, write benchmarks/results/detection.json."""
-    args = parse_args(argv)
-    plan = make_plan(args)
-    # 1. Every object's training, dev and test views rendered and described, in workers.
+def measure(args: argparse.Namespace, plan: Plan, realism: str) -> dict[str, Any]:
+    """The whole benchmark in one world profile: its results document."""
+    import tempfile
+
+    robots = view_robots(realism)
     wall = Stopwatch()
-    data = render_all(args, render_tasks(args, plan))
+    # 1. The robots calibrated, then every object's views taken and described, in workers.
+    with tempfile.TemporaryDirectory(prefix="detection-calibration-") as calibration_dir:
+        data, robot_summaries = render_all(
+            args, render_tasks(args, plan, robots), robots, Path(calibration_dir)
+        )
     render_s = wall.s()
     data.sort(key=lambda d: d["index"])
     found = render_findings(data)
@@ -135,12 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     per_n = {n: entry for n, (entry, _labels) in scored.items()}
     truth, preds = scored[plan.full_n][1]
     utensils, utensil_top1 = utensil_confusion(plan.names, plan.full_n, truth, preds)
-    # 4. The results file and the tables.
     result = {
-        "summary": make_summary(args, plan, per_n, utensil_top1),
-        "quick": args.quick,
-        "seed": args.seed,
-        "machine": machine_info("platform", "processor", "cpus", "python"),
+        "summary": make_summary(args, plan, per_n, utensil_top1, realism),
+        "robots": robot_summaries,
         "settings": describe_settings(args, plan, chosen, dev_sizes, found, render_s),
         "baseline": "colour-histogram-only kNN (same k, same crops) measured in the same run; "
         "also BoW-only",
@@ -149,8 +167,27 @@ def main(argv: list[str] | None = None) -> int:
         "utensils": utensils,
         "wall_time_s": wall.wall_time_s(),
     }
-    write_results(args.out, result)
+    print(f"== {realism}")
     print_report(result, chosen, best, utensil_top1, args.out)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print a table, write benchmarks/results/detection.json."""
+    args = parse_args(argv)
+    plan = make_plan(args)
+    profiles = ("lab", "ideal") if args.realism == "both" else (args.realism,)
+    measured = {p: measure(args, plan, p) for p in profiles}
+    result = {
+        **measured[profiles[0]],
+        **{f"{p}_ablation": m for p, m in measured.items() if p != profiles[0]},
+        "profiles": list(profiles),
+        "quick": args.quick,
+        "seed": args.seed,
+        "machine": machine_info("platform", "processor", "cpus", "python"),
+    }
+    write_results(args.out, result)
+    print(f"-> {args.out}")
     return 0
 
 

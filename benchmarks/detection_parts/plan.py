@@ -50,8 +50,12 @@ def make_plan(args: argparse.Namespace) -> Plan:
     )
 
 
-def render_tasks(args: argparse.Namespace, plan: Plan) -> list[tuple[Any, ...]]:
-    """render_object's task of each object."""
+def render_tasks(
+    args: argparse.Namespace, plan: Plan, robots: tuple[Any, ...]
+) -> list[tuple[Any, ...]]:
+    """render_object's task of each object (its robot: detection_parts.camera.robot_of)."""
+    from .camera import robot_of
+
     tasks = []
     for i, name in enumerate(plan.names):
         full = i < plan.full_n
@@ -65,6 +69,7 @@ def render_tasks(args: argparse.Namespace, plan: Plan) -> list[tuple[Any, ...]]:
                 args.seed,
                 i < plan.full_n,
                 str(args.save_cache) if args.save_cache is not None else "",
+                robot_of(robots, i),
             )
         )
     return tasks

@@ -44,9 +44,11 @@ def describe_settings(
         f"index uses {args.large_positions * 8} views for every object)",
         "test_views": f"first {plan.full_n} objects: {plan.n_test_full} each "
         f"(+{plan.n_dev_full} dev); beyond: 2 (+{args.large_dev} dev)",
-        "rendering": "views rendered by moc.sim.views: the wrist camera model at a given "
-        "table_T_camera, no arm motion simulated; full 640x400 frames (a small "
-        "window measured only ~1.3x faster here: the shadow pass dominates)",
+        "rendering": "views taken by a simulated robot's own wrist camera "
+        "(detection_parts.camera): the arm sends the calibrated camera to each pose (its "
+        "joint errors and play move the real view), the image comes through its lens, "
+        "exposure and noise, undistorted by the lens the robot calibrated, its fingers "
+        "masked; full 640x400 frames",
         "crop_boxes": found["sources"],
         "crop_box_note": "truth = projected ground-truth bounding box of the object (fallback); "
         "proposal = single_object for training views, the scene query path for held-out ones",
@@ -57,11 +59,14 @@ def describe_settings(
         "object's projected centre touches the border, the camera moves over the table "
         "point under that box's centre (same height, yaw and lighting) and the query is "
         "the second view's (test:second_look_* error kinds: still cut or not proposed)",
-        "query_path": "held-out views as the robot detects (moc.tasks.scene.detect_in_image): "
-        "propose_objects on the full frame, boxes touching the border skipped; the query is "
-        "the box covering the object's projected centre; none = a miss (test:not_proposed, "
-        "test:cut_by_border); spurious_proposals = other non-border boxes in those frames "
-        "(the robot would classify them too); training views = single_object as the scan",
+        "query_path": "held-out views as the robot detects (moc.tasks.scene.detect_objects): "
+        "what appeared since the bare table seen from the same pose before the object was "
+        "put down (a second look: edge proposals at the table's reference level), boxes "
+        "touching the border skipped; the query is the box covering the object's projected "
+        "centre (true camera pose); none = a miss (test:not_proposed, test:cut_by_border); "
+        "spurious_proposals = other non-border boxes in those frames (the robot would "
+        "classify them too); training views = single_object at the table's reference level "
+        "(bare views at 0.35/0.40/0.45 m), as the scan without its bare spot",
         "heldout": "object moved to a new pose; camera any yaw, within 10 cm, height 0.35-0.45 m; "
         "random lighting (moc.sim.views.random_lighting)",
         "render_and_describe_s": round(render_s, 1),

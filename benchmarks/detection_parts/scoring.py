@@ -66,6 +66,29 @@ def latencies_ms(
     return lat, knn
 
 
+def top1_by_table(
+    subset: list[dict[str, Any]], preds: list[str], truth: list[str]
+) -> dict[str, dict[str, Any]]:
+    """End-to-end top-1 per table surface the views were taken on (a failed proposal is a
+    miss), with the queries and misses behind it."""
+    table_of = {d["name"]: d["table_surface"] for d in subset}
+    tally: dict[str, list[int]] = {}
+    for d in subset:
+        tally.setdefault(d["table_surface"], [0, 0, 0])[2] += d["errors"]["test"]
+    for p, t in zip(preds, truth, strict=True):
+        row = tally[table_of[t]]
+        row[0] += p == t
+        row[1] += 1
+    return {
+        table: {
+            "top1": round(hits / max(1, queries + missed), 4),
+            "queries": queries,
+            "proposal_failures": missed,
+        }
+        for table, (hits, queries, missed) in sorted(tally.items())
+    }
+
+
 def in_frame_top1(
     subset: list[dict[str, Any]], preds: list[str], truth: list[str]
 ) -> tuple[float | None, int]:
@@ -119,6 +142,7 @@ def score_size(
         "top1_without_shape": round(off["without_shape"], 4),
         "top1_previous_detector": round(off["previous_detector"], 4),
         "top1_given_a_box_by_category": by_category,
+        "top1_by_table": top1_by_table(subset, preds, truth),
         "latency_p50_ms": round(float(np.percentile(lat, 50)), 2),
         "latency_p95_ms": round(float(np.percentile(lat, 95)), 2),
         "knn_p50_ms": round(float(np.percentile(knn, 50)), 3),

@@ -172,8 +172,10 @@ def footprint_box(
     table_T_camera: Pose,
     *,
     margin_px: int = 4,
+    intrinsics: CameraIntrinsics | None = None,
 ) -> BoundingBox:
-    """Image box of the object's projected ground-truth bounding box (clipped to the image)."""
+    """Image box of the object's projected ground-truth bounding box (clipped to the image),
+    through intrinsics (default: the workcell's pinhole)."""
     spec = workcell.object_spec(instance)
     ex, ey, ez = spec.extents_m
     corners_object = np.array(
@@ -185,7 +187,7 @@ def footprint_box(
     points_camera = (camera_T_table @ table_T_object @ homog.T)[:3]  # (3, 8)
     if np.any(points_camera[2] <= 1e-3):
         raise ConfigError(f"object {instance!r} is not in front of the camera at {table_T_camera}")
-    k = workcell_intrinsics(workcell)
+    k = intrinsics or workcell_intrinsics(workcell)
     u = k.fx_px * points_camera[0] / points_camera[2] + k.cx_px
     v = k.fy_px * points_camera[1] / points_camera[2] + k.cy_px
     x0 = max(0, math.floor(float(u.min())) - margin_px)
