@@ -8,10 +8,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from moc.errors import MocError
+from moc.errors import MocError, UnreachableError
 from moc.geometry import Pose, crane_pose
 from moc.jobs.common import REACH_Z_M
 from moc.perception.registration import Localizer, registered_frame
+from moc.robot.calibrated import sent_pose
 from moc.robot.interface import Robot
 from moc.sim.baxter import WORKSPACE
 from moc.sim.robot import SimRobot
@@ -27,17 +28,24 @@ MARGIN_M = 0.03  # placements stay this far inside WORKSPACE
 
 
 def gripper_scorer(
-    sim: SimRobot, motion: Pose, scanned: Scanned, k: int
+    robot: Robot, sim: SimRobot, motion: Pose, scanned: Scanned, k: int
 ) -> Callable[[Pose], tuple[float, float]]:
     """(position error mm of the gripper sent to an estimate, yaw error deg) for estimates
-    of an object moved by motion since the scan, registered with template k."""
+    of an object moved by motion since the scan, registered with template k (robot: as it
+    sees itself, sim: the same robot simulated, for the truth)."""
     truth = SimTruth(sim)
     target = motion.transform_point(np.asarray(scanned.reached_m[k]))
     frame = motion @ registered_frame(scanned.crops[k])
 
     def score(estimate: Pose) -> tuple[float, float]:
         x_m, y_m = (float(v) for v in estimate.position_m[:2])
-        reached = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+        try:
+            sent = sent_pose(robot, crane_pose(x_m, y_m, REACH_Z_M, 0.0))
+            reached = truth.hand_pose_reached(sent).position_m
+        except UnreachableError:
+            # An estimate the arm cannot reach (a method's wild miss): the gripper does not
+            # get there; its miss is the estimate's own distance from the target.
+            reached = estimate.position_m
         _, yaw_deg = errors(estimate, frame)
         return 1000.0 * math.hypot(target[0] - reached[0], target[1] - reached[1]), yaw_deg
 
@@ -95,7 +103,7 @@ def placement(
     # The servo's one template: the crop nearest its height (its registration's index
     # counts in that one-template list).
     k = min(range(len(crops)), key=lambda i: abs(crops[i].height_m - scanned.servo_h))
-    score = gripper_scorer(sim, now_T_object @ scanned.scan_T_object.inverse(), scanned, k)
+    score = gripper_scorer(robot, sim, now_T_object @ scanned.scan_T_object.inverse(), scanned, k)
     pos, yaw_raw = score(res.table_T_object)
     pos1, yaw1_raw = score(res.estimates[0])
     row.update(

@@ -60,7 +60,7 @@ def scan_object(sim: SimRobot, name: str, *, seed: int, cache_dir: Path) -> tupl
     calibrates first, once per robot, and the operator puts the object down as precisely as
     the profile has it); the robot as it sees itself from then on and the object's crops,
     symmetry and servo template. sim is the simulated robot, for the truth."""
-    from moc.robot.calibrated import calibrated
+    from moc.robot.calibrated import calibrated, sent_pose
     from moc.scan.basic import scan_object as robot_scan
     from moc.scan.calibration import calibration_path, load_calibration
     from moc.tasks.heights import servo_height_m
@@ -78,7 +78,8 @@ def scan_object(sim: SimRobot, name: str, *, seed: int, cache_dir: Path) -> tupl
     reached = []
     for crop in crops:
         x_m, y_m = (float(v) for v in registered_frame(crop).position_m[:2])
-        hand = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+        sent = sent_pose(robot, crane_pose(x_m, y_m, REACH_Z_M, 0.0))
+        hand = truth.hand_pose_reached(sent).position_m
         reached.append((float(hand[0]), float(hand[1]), float(hand[2])))
     top = model.metadata.attributes.get("object_top_z_m")
     return robot, Scanned(

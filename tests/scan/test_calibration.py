@@ -10,7 +10,12 @@ import pytest
 
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import crane_pose
-from moc.scan.calibration import calibration_path, load_calibration, save_calibration
+from moc.scan.calibration import (
+    CALIBRATION_VERSION,
+    calibration_path,
+    load_calibration,
+    save_calibration,
+)
 from moc.scan.self_calibration import calibrate, load_or_calibrate
 from moc.sim import baxter
 from moc.sim.robot import SimRobot, profile_fraction
@@ -57,7 +62,7 @@ def test_calibration_yaml_round_trip_and_cache(robot: SimRobot, tmp_path: Path) 
 
 def test_bad_calibration_file_is_reported(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
-    bad.write_text("version: 2\nrobot: x\n", encoding="utf-8")
+    bad.write_text(f"version: {CALIBRATION_VERSION}\nrobot: x\n", encoding="utf-8")
     with pytest.raises(ConfigError, match="missing or has a bad field"):
         load_calibration(bad)
     bad.write_text("version: 99\n", encoding="utf-8")

@@ -1,8 +1,9 @@
 """The camera's self-calibration against the simulator's truth (read here, in tests only).
 
-Per lab robot: the lens (focal, principal point, distortion), the mount's effect (a point the
-calibrated camera sees is where the believed gripper goes), the robot's own pixels, and the
-CalibratedRobot's undistorted images; the ideal robot recovers the published camera.
+Per lab robot: the lens (focal, principal point, distortion), the arm's joint zeros and the
+mount's effect (a point the calibrated camera sees is where the gripper goes), the robot's
+own pixels, and the CalibratedRobot's undistorted images; the ideal robot recovers the
+published camera.
 """
 
 from __future__ import annotations
@@ -23,7 +24,12 @@ from moc.robot.calibrated import CalibratedRobot
 from moc.robot.camera_model import CameraCalibration
 from moc.robot.targets import checkerboard_of
 from moc.scan.board_corners import find_corners
-from moc.scan.calibration import calibration_path, load_calibration, save_calibration
+from moc.scan.calibration import (
+    CALIBRATION_VERSION,
+    calibration_path,
+    load_calibration,
+    save_calibration,
+)
 from moc.scan.camera_calibration import camera_centred_hand_pose
 from moc.scan.camera_self_calibration import PlannedView, calibrate_camera, camera_pose_for
 from moc.scan.self_calibration import load_or_calibrate
@@ -71,14 +77,6 @@ LENS_SEEDS = [
     else seed
     for seed in LAB_SEEDS
 ]
-# Known miss: lab robot 1's camera-to-gripper error is 5.3 mm against 3.3 mm with the true
-# camera known (joint zero errors: a kinematic calibration is needed).
-GRIPPER_SEEDS = [
-    pytest.param(seed, marks=pytest.mark.xfail(strict=True, reason="joint zero errors"))
-    if seed == 1
-    else seed
-    for seed in LAB_SEEDS
-]
 
 
 @pytest.mark.parametrize("seed", LENS_SEEDS)
@@ -108,10 +106,14 @@ def test_a_lab_robot_recovers_its_lens_and_its_own_pixels(calibrated_robots, see
     assert near[cal.own_pixels].mean() > 0.9
 
 
-@pytest.mark.parametrize("seed", GRIPPER_SEEDS)
-def test_camera_and_gripper_agree_in_the_believed_frame(calibrated_robots, seed: int) -> None:
+@pytest.mark.parametrize("seed", LAB_SEEDS)
+def test_camera_and_gripper_agree_once_the_joint_zeros_are_fitted(
+    calibrated_robots, seed: int
+) -> None:
     robot, cal = calibrated_robots[seed]
     full = gripper_vs_camera_mm(robot, cal)
+    # The true camera in the arm's believed frame: its joint zero errors move the hand
+    # differently in the views and at the table, which no camera mount absorbs.
     truth = CameraCalibration(
         intrinsics=robot.wrist_truth.intrinsics,
         distortion=robot.wrist_truth.errors.distortion,
@@ -122,10 +124,14 @@ def test_camera_and_gripper_agree_in_the_believed_frame(calibrated_robots, seed:
         human_time_s=0.0,
     )
     known = gripper_vs_camera_mm(robot, truth)
-    # The arm's joint zero errors move the hand differently in the views and at the table:
-    # no camera mount absorbs that (it needs a kinematic calibration); the calibrated camera
-    # does about as well as knowing the true camera.
-    assert full.mean() < known.mean() + 1.0, (full.mean(), known.mean())
+    assert np.median(full) < 1.0 and full.max() < 2.0, (np.median(full), full.max())
+    assert np.median(full) < np.median(known), (np.median(full), np.median(known))
+    # The zeros the board views can tell apart (s1 to w1) are the drawn ones; the first and
+    # last joints turn camera and gripper alike and stay at the prior's zero.
+    assert cal.joint_offsets_rad is not None
+    drawn = robot.workcell.imperfections.arm.joint_offset_rad
+    for joint in range(1, 6):
+        assert math.degrees(abs(cal.joint_offsets_rad[joint] - drawn[joint])) < 0.1, joint
 
 
 def test_an_arm_error_the_same_everywhere_is_absorbed(calibrated_robots) -> None:
@@ -148,7 +154,12 @@ def test_the_ideal_robot_recovers_the_published_camera(calibrated_robots) -> Non
     assert errors["focal"] < 0.005 and errors["centre_px"] < 2.0, errors
     assert errors["distortion_edge_px"] < 1.0, errors
     assert cal.own_pixels is not None and cal.own_pixels.mean() < 0.001
-    assert gripper_vs_camera_mm(robot, cal).max() < 0.5
+    # A perfect arm still gets zeros of a few hundredths of a degree (the corners' own
+    # systematic residuals, 0.26 px, fall by a tenth with them): 0.2 mm median, 0.7 max.
+    errors_mm = gripper_vs_camera_mm(robot, cal)
+    assert np.median(errors_mm) < 0.3 and errors_mm.max() < 0.8, errors_mm
+    assert cal.joint_offsets_rad is not None
+    assert max(abs(v) for v in cal.joint_offsets_rad) < math.radians(0.05)
     pub = robot.hand_T_camera
     assert cal.hand_T_camera.distance_to(pub)[0] < 0.002
     assert math.degrees(cal.hand_T_camera.distance_to(pub)[1]) < 0.3
@@ -232,6 +243,8 @@ def test_the_camera_calibration_is_cached_per_robot(calibrated_robots, tmp_path:
     assert again.camera is not None and cal.camera.own_pixels is not None
     assert np.array_equal(again.camera.own_pixels, cal.camera.own_pixels)
     assert again.camera.distortion == cal.camera.distortion
+    assert cal.camera.joint_offsets_rad is not None
+    assert again.camera.joint_offsets_rad == cal.camera.joint_offsets_rad
     assert again.camera.hand_T_camera.distance_to(cal.camera.hand_T_camera)[0] < 1e-12
     t0 = robot.clock.now_s
     cached, measured_again = load_or_calibrate(
@@ -240,7 +253,7 @@ def test_the_camera_calibration_is_cached_per_robot(calibrated_robots, tmp_path:
     assert not measured_again and robot.clock.now_s == t0 and cached.camera is not None
     # A file of the previous version (no camera) is never read as this one: recalibrated.
     path = calibration_path(tmp_path, robot.identity)
-    text = path.read_text(encoding="utf-8").replace("version: 2", "version: 1")
+    text = path.read_text(encoding="utf-8").replace(f"version: {CALIBRATION_VERSION}", "version: 1")
     path.write_text(text, encoding="utf-8")
     with pytest.raises(Exception, match="version 1 is not supported"):
         load_calibration(path)

@@ -10,6 +10,8 @@ import numpy as np
 
 from moc.geometry import Pose
 from moc.robot.targets import box_size_of
+from moc.scan.calibration import CalibrationConfig
+from moc.scan.camera_self_calibration import CameraCalibrationConfig
 from moc.scan.range_calibration import fit_top_outline_px
 from moc.scan.self_calibration import calibrate
 from moc.sim.config import SimConfig
@@ -130,7 +132,12 @@ def test_the_ir_offset_averages_the_arms_rest_error_over_views_and_lines() -> No
     """Each arm move rests ~1 mm off (repeatability): one camera view and two IR lines per
     axis put it all into the offset (dev robots 201, 203, 204 with their joint zero errors
     removed, so that the believed frame is the true one: 0.9, 0.8, 1.2 mm off the drawn
-    mount, mean 0.96); four views and four lines per axis average it (0.1, 0.4, 0.8 mm)."""
+    mount, mean 0.96); four views and four lines per axis average it (0.1, 0.4, 0.8 mm).
+
+    The joint zeros are not fitted here: on an arm without zero errors the fit reads the
+    views' unseen per-move play as zeros of up to ~0.1° and moves this offset by a few
+    tenths of a millimetre (0.7, 0.5, 0.9 mm), which would hide what is measured."""
+    config = CalibrationConfig(camera=CameraCalibrationConfig(fit_joint_zeros=False))
     errors_mm = []
     for robot_seed in (201, 203, 204):
         drawn = SimConfig(realism="lab", robot_seed=robot_seed, seed=robot_seed)
@@ -138,7 +145,7 @@ def test_the_ir_offset_averages_the_arms_rest_error_over_views_and_lines() -> No
         still = dataclasses.replace(flaws.arm, joint_offset_rad=(0.0,) * 7)
         flaws = dataclasses.replace(flaws, arm=still)
         with SimRobot(dataclasses.replace(drawn, imperfections=flaws)) as robot:
-            cal = calibrate(robot, robot_id=robot.identity, operator=robot.operator)
+            cal = calibrate(robot, robot_id=robot.identity, operator=robot.operator, config=config)
         assert cal.range_xy_offset_m is not None
         off_m = np.asarray(cal.range_xy_offset_m) - np.asarray(flaws.range.mount_xyz_m[:2])
         errors_mm.append(1000.0 * float(np.hypot(*off_m)))

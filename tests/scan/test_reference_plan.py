@@ -150,7 +150,8 @@ def test_reference_scan_stops_once_per_crop_and_rasters_slowly(scan_cache_dir: s
     assert data.object_top_z_m is not None
     hand_z = max(data.object_top_z_m, data.calibration.table_z_m) + 0.02
     fine = [pose for speed, pose in sweeps if speed == SMALL_REFERENCE.raster_speed]
-    assert all(float(pose.position_m[2]) == pytest.approx(hand_z) for pose in fine)
+    # (the arm is sent where its corrected kinematics put that height: within millimetres)
+    assert all(float(pose.position_m[2]) == pytest.approx(hand_z, abs=0.004) for pose in fine)
     # Readings stream at the sensor's rate while the hand moves.
     times = np.array([s.robot_time_s for s in data.raster_samples[-20:]])
     assert np.diff(times) == pytest.approx(1.0 / 30.0)

@@ -10,15 +10,15 @@ from typing import Any
 
 import numpy as np
 
-from moc.errors import ConfigError, MocError, NotFoundError
+from moc.errors import ConfigError, MocError, NotFoundError, UnreachableError
 from moc.fileio import moc_cache_dir
 from moc.geometry import Pose, crane_pose, crane_yaw
 from moc.jobs.layouts import random_placements
 from moc.model import CONTINUOUS_SYMMETRY, ObjectModel
 from moc.perception.detector import Detector
 from moc.perception.registration import registered_frame
-from moc.robot import Station, TruthReader
-from moc.robot.calibrated import calibrated
+from moc.robot import Robot, Station, TruthReader
+from moc.robot.calibrated import calibrated, sent_pose
 from moc.scan.calibration import calibration_path, load_calibration
 from moc.tasks.scene import (
     add_model_to_detector,
@@ -150,7 +150,11 @@ def require(
 
 
 def truth_errors(
-    model: ObjectModel, servo: ServoResult, table_T_object: Pose, truth: TruthReader
+    model: ObjectModel,
+    servo: ServoResult,
+    table_T_object: Pose,
+    truth: TruthReader,
+    robot: Robot,
 ) -> dict[str, Any] | str:
     """Position and yaw errors of the servo's estimate against the simulator's truth
     (table_T_object: the object's true pose while the servo looked at it).
@@ -177,7 +181,11 @@ def truth_errors(
         target = (table_T_object @ scan_T.inverse()).transform_point(spot)
     x_m, y_m = (float(v) for v in estimate.position_m[:2])
     # The hand just above the table there (it cannot go lower; the xy error barely changes).
-    reached = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+    try:
+        sent = sent_pose(robot, crane_pose(x_m, y_m, REACH_Z_M, 0.0))
+        reached = truth.hand_pose_reached(sent).position_m
+    except UnreachableError:
+        reached = estimate.position_m  # out of the arm's reach: the estimate's own miss
     pos_err = float(np.linalg.norm(target[:2] - reached[:2]))
     belief_err = float(np.linalg.norm(true_frame.position_m[:2] - estimate.position_m[:2]))
     yaw_diff = crane_yaw(true_frame) - crane_yaw(estimate)

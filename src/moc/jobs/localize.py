@@ -102,5 +102,7 @@ def localize_job(
             human_time_s=round(station.operator.clock.now_s, 3),
             truth=NO_TRUTH
             if station.truth is None
-            else truth_errors(model, servo, station.truth.object_pose(name), station.truth),
+            else truth_errors(
+                model, servo, station.truth.object_pose(name), station.truth, station.robot
+            ),
         )

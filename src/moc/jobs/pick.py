@@ -96,7 +96,9 @@ def pick_job(
         held: bool | str = NO_TRUTH if truth is None else truth.in_hand(name)
         located: dict[str, Any] | str | None = NO_TRUTH
         if truth is not None and before is not None:
-            located = None if servo is None else truth_errors(model, servo, before, truth)
+            located = (
+                None if servo is None else truth_errors(model, servo, before, truth, station.robot)
+            )
         return PickReport(
             object=name,
             model_id=model.metadata.id,

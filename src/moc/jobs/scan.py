@@ -16,18 +16,22 @@ from moc.jobs.common import (
     TRUTH_KEY,
     ProgressCallback,
     Report,
+    calibrated_station,
     calibration_cache_dir,
 )
 from moc.model import JsonValue, write_model
 from moc.perception.registration import registered_frame
-from moc.robot import DEFAULT_BACKEND, TruthReader, open_station
+from moc.robot import DEFAULT_BACKEND, Robot, TruthReader, open_station
+from moc.robot.calibrated import sent_pose
 from moc.scan.basic import build_scan, run_scan
 
 
-def _reached(truth: TruthReader, table_T_frame: Pose) -> JsonValue:
-    """Where the hand truly goes (table x, y, z) sent over a frame, just above the table."""
+def _reached(truth: TruthReader, robot: Robot, table_T_frame: Pose) -> JsonValue:
+    """Where the hand truly goes (table x, y, z) sent over a frame, just above the table
+    (robot: as the scan saw itself, its calibrated camera and joints)."""
     x_m, y_m = (float(v) for v in table_T_frame.position_m[:2])
-    reached = truth.hand_pose_reached(crane_pose(x_m, y_m, REACH_Z_M, 0.0)).position_m
+    sent = sent_pose(robot, crane_pose(x_m, y_m, REACH_Z_M, 0.0))
+    reached = truth.hand_pose_reached(sent).position_m
     return [float(reached[0]), float(reached[1]), float(table_T_frame.position_m[2])]
 
 
@@ -82,6 +86,8 @@ def scan_job(
         )
         extra: dict[str, JsonValue] = {}
         if station.truth is not None:
+            # The robot as the scan saw itself (the calibration it just cached).
+            seen_by = calibrated_station(station).robot
             pose = station.truth.object_pose(object_name)
             extra[TRUTH_KEY] = {
                 "note": "simulator ground truth at scan time, for scoring only",
@@ -89,7 +95,8 @@ def scan_job(
                 # Where the hand truly went, sent to each registered frame (in this robot's
                 # own frame): the physical spot a later servo on the model must find.
                 "registered_reached_m": [
-                    _reached(station.truth, registered_frame(crop)) for crop in data.registration
+                    _reached(station.truth, seen_by, registered_frame(crop))
+                    for crop in data.registration
                 ],
             }
     result = build_scan(

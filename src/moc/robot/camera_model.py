@@ -40,6 +40,11 @@ class CameraCalibration:
     # The table's height under the board (its fitted pose less its thickness), in the same
     # believed frame as hand_T_camera; None when not measured.
     table_z_m: float | None = None
+    # The arm's joint zero errors (true angle minus reading, rad, one per joint), fitted with
+    # the mount (moc.scan.joint_offsets): then hand_T_camera and table_z_m are in the frame
+    # of the corrected kinematics, which moc.robot.calibrated applies. None: not measured
+    # (a robot that reports no joints), the believed frame as it is.
+    joint_offsets_rad: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if len(self.distortion) != 5 or not all(math.isfinite(v) for v in self.distortion):
@@ -47,6 +52,12 @@ class CameraCalibration:
         k = self.intrinsics
         if not (k.fx_px > 0 and k.fy_px > 0):
             raise ConfigError(f"camera focal lengths must be > 0, got {k.fx_px}, {k.fy_px}")
+        if self.joint_offsets_rad is not None and not all(
+            math.isfinite(v) and abs(v) < 0.1 for v in self.joint_offsets_rad
+        ):
+            raise ConfigError(
+                f"joint offsets must be finite and under 0.1 rad, got {self.joint_offsets_rad}"
+            )
         if self.own_pixels is not None and self.own_pixels.shape != (k.height_px, k.width_px):
             raise ConfigError(
                 f"own_pixels is {self.own_pixels.shape[::-1]} px, the camera "
@@ -78,6 +89,9 @@ class CameraCalibration:
             "human_time_s": float(self.human_time_s),
             "own_pixels_runs": None if self.own_pixels is None else mask_runs(self.own_pixels),
             "table_z_m": None if self.table_z_m is None else float(self.table_z_m),
+            "joint_offsets_rad": None
+            if self.joint_offsets_rad is None
+            else [float(v) for v in self.joint_offsets_rad],
         }
 
     @staticmethod
@@ -96,6 +110,7 @@ class CameraCalibration:
             d = [float(v) for v in data["distortion"]]
             runs = data["own_pixels_runs"]
             table_z = data["table_z_m"]
+            offsets = data.get("joint_offsets_rad")
             return CameraCalibration(
                 intrinsics=intrinsics,
                 distortion=(d[0], d[1], d[2], d[3], d[4]),
@@ -108,6 +123,7 @@ class CameraCalibration:
                 if runs is None
                 else mask_of_runs(runs, (intrinsics.height_px, intrinsics.width_px)),
                 table_z_m=None if table_z is None else float(table_z),
+                joint_offsets_rad=None if offsets is None else tuple(float(v) for v in offsets),
             )
         except (KeyError, TypeError, ValueError, IndexError) as error:
             raise ConfigError(

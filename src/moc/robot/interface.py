@@ -179,8 +179,9 @@ class TruthReader(Protocol):
         ...
 
     def hand_pose_reached(self, table_T_hand: Pose) -> Pose:
-        """Where the hand truly goes when the robot sends it to table_T_hand (the pose it
-        believes it reaches): how far the robot's own frame is off, at that pose."""
+        """Where the hand truly goes when the arm is sent to table_T_hand (the pose it
+        believes it reaches; for a calibrated robot, moc.robot.calibrated.sent_pose): how
+        far the robot's own frame is off, at that pose."""
         ...
 
     def object_extents_m(self, name: str) -> tuple[float, float, float]:

@@ -27,10 +27,11 @@ from moc.robot.camera_model import CameraCalibration
 from moc.scan.camera_self_calibration import CameraCalibrationConfig
 from moc.types import RangeSample
 
-# 2: the camera's lens, mount and own pixels (`camera`). A file of an older version lacks
-# them and is never read as this one: load_calibration refuses it, load_or_calibrate
+# 2: the camera's lens, mount and own pixels (`camera`); 3: the arm's joint zero errors
+# with them (`camera.joint_offsets_rad`), the mount in the corrected frame. A file of an
+# older version is never read as this one: load_calibration refuses it, load_or_calibrate
 # recalibrates.
-CALIBRATION_VERSION = 2
+CALIBRATION_VERSION = 3
 # Registration camera heights of the reference: 4, evenly spaced over 0.255..0.655 m.
 REGISTRATION_CAMERA_HEIGHTS_M = tuple(float(h) for h in np.linspace(0.255, 0.655, 4))
 

@@ -24,9 +24,11 @@ from moc.errors import ConfigError, UnreachableError
 from moc.geometry import Pose, rot_z
 from moc.robot.camera_model import CameraCalibration
 from moc.robot.interface import Operator, Robot
+from moc.robot.kinematics import JointSensing
 from moc.robot.targets import Checkerboard, checkerboard_of
 from moc.scan.board_corners import find_corners
 from moc.scan.hand_eye import BoardView, fit_hand_eye, fit_lens
+from moc.scan.joint_offsets import fit_joint_offsets
 from moc.scan.own_pixels import OwnPixelsConfig, own_pixels
 from moc.types import CameraIntrinsics, Image
 
@@ -104,6 +106,9 @@ class CameraCalibrationConfig:
     views: tuple[PlannedView, ...] = LENS_VIEWS
     min_views: int = 10
     own_pixels: OwnPixelsConfig = field(default_factory=OwnPixelsConfig)
+    # Fit the arm's joint zeros with the mount when the robot reports its joints (False:
+    # the mount alone, in the believed frame; an ablation).
+    fit_joint_zeros: bool = True
 
     def __post_init__(self) -> None:
         checkerboard_of(self.board)
@@ -181,7 +186,12 @@ def _capture(
         images.append(image.rgb)
         corners = find_corners(image.rgb, board)
         if corners is not None:
-            views.append(BoardView(corners_px=corners, table_T_hand=robot.hand_pose()))
+            joints = None
+            if isinstance(robot, JointSensing):
+                joints = tuple(float(v) for v in robot.joint_positions())
+            views.append(
+                BoardView(corners_px=corners, table_T_hand=robot.hand_pose(), joint_rad=joints)
+            )
     return views, images
 
 
@@ -206,7 +216,21 @@ def calibrate_camera(
     lens = fit_lens(
         views, corners_m, width_px=k.width_px, height_px=k.height_px, min_views=cfg.min_views
     )
-    hand_T_camera, table_T_board, _ = fit_hand_eye(lens, corners_m, prior)
+    hand_T_camera, table_T_board, believed_rms = fit_hand_eye(lens, corners_m, prior)
+    offsets = None
+    if cfg.fit_joint_zeros and isinstance(robot, JointSensing):
+        # The joints' zero errors with the mount: camera and gripper then agree in every
+        # arm pose, not only around the board's views (moc.scan.joint_offsets).
+        joint_fit = fit_joint_offsets(
+            lens,
+            corners_m,
+            robot.kinematics,
+            hand_T_camera=hand_T_camera,
+            table_T_board=table_T_board,
+            believed_rms_px=believed_rms,
+        )
+        hand_T_camera, table_T_board = joint_fit.hand_T_camera, joint_fit.table_T_board
+        offsets = joint_fit.offsets_rad
     # The mask is in the undistorted image the CalibratedRobot delivers.
     partial = CameraCalibration(
         intrinsics=lens.intrinsics,
@@ -234,4 +258,5 @@ def calibrate_camera(
         human_time_s=operator.clock.now_s - human_t0,
         own_pixels=own_pixels(undistorted, cfg.own_pixels),
         table_z_m=float(table_T_board.position_m[2]) - board.thickness_m,
+        joint_offsets_rad=offsets,
     )

@@ -16,7 +16,9 @@ Then a point the camera sees is located in the believed frame exactly where send
 believed hand there puts the real gripper — camera and gripper agree, which is what a grasp
 needs; agreeing with the simulator's true frame would not help the robot at all. What is not
 absorbed is the part of the arm's error that changes between the poses of the calibration
-and those of use (and per-move repeatability, averaged over the views).
+and those of use (and per-move repeatability, averaged over the views). A robot that
+reports its joints gets that part fitted too, starting from this fit
+(moc.scan.joint_offsets): its joint zeros, and the mount in the corrected frame.
 """
 
 from __future__ import annotations
@@ -37,10 +39,12 @@ from moc.types import CameraIntrinsics
 
 @dataclass(frozen=True, kw_only=True)
 class BoardView:
-    """One view of the board: the corners found (N, 2) px and the believed hand pose."""
+    """One view of the board: the corners found (N, 2) px, the believed hand pose and, from a
+    robot that reports them, its joint readings (rad)."""
 
     corners_px: NDArray[np.float64]
     table_T_hand: Pose
+    joint_rad: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,14 +58,16 @@ class LensFit:
     views: tuple[BoardView, ...]  # the views kept (per-view outliers dropped)
 
 
-def _pose_of(rvec: NDArray[np.float64], tvec: NDArray[np.float64]) -> Pose:
+def pose_of(rvec: NDArray[np.float64], tvec: NDArray[np.float64]) -> Pose:
+    """The pose of an OpenCV rotation vector and translation."""
     rotation, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))
     return Pose.from_rotation(
         np.asarray(rotation, dtype=np.float64), np.asarray(tvec, dtype=np.float64).ravel()
     )
 
 
-def _rvec_tvec(pose: Pose) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def rvec_tvec(pose: Pose) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A pose as OpenCV's rotation vector and translation."""
     rvec, _ = cv2.Rodrigues(pose.rotation)
     return np.asarray(rvec, dtype=np.float64).ravel(), np.asarray(pose.position_m)
 
@@ -76,7 +82,7 @@ def _calibrate(
         objects, images, size, np.eye(3), np.zeros(5)
     )
     poses = [
-        _pose_of(np.asarray(r, np.float64), np.asarray(t, np.float64))
+        pose_of(np.asarray(r, np.float64), np.asarray(t, np.float64))
         for r, t in zip(rvecs, tvecs, strict=True)
     ]
     return (
@@ -149,13 +155,13 @@ def _residuals(
     params: NDArray[np.float64], lens: LensFit, corners_m: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """Corner reprojection errors (px) of every view for (hand_T_camera, table_T_board)."""
-    hand_T_camera = _pose_of(params[0:3], params[3:6])
-    table_T_board = _pose_of(params[6:9], params[9:12])
+    hand_T_camera = pose_of(params[0:3], params[3:6])
+    table_T_board = pose_of(params[6:9], params[9:12])
     k, d = lens.intrinsics.matrix(), np.asarray(lens.distortion)
     out = []
     for view in lens.views:
         camera_T_board = (view.table_T_hand @ hand_T_camera).inverse() @ table_T_board
-        rvec, tvec = _rvec_tvec(camera_T_board)
+        rvec, tvec = rvec_tvec(camera_T_board)
         projected, _ = cv2.projectPoints(corners_m, rvec, tvec, k, d)
         out.append((np.asarray(projected).reshape(-1, 2) - view.corners_px).ravel())
     return np.concatenate(out)
@@ -173,10 +179,10 @@ def fit_hand_eye(
         starts.insert(0, _closed_form(lens))
     best = None
     for hand_T_camera, table_T_board in starts:
-        x0 = np.concatenate([*_rvec_tvec(hand_T_camera), *_rvec_tvec(table_T_board)])
+        x0 = np.concatenate([*rvec_tvec(hand_T_camera), *rvec_tvec(table_T_board)])
         fit = least_squares(_residuals, x0, args=(lens, corners_m), method="lm")
         if best is None or fit.cost < best.cost:
             best = fit
     assert best is not None
     rms = float(np.sqrt(np.mean(best.fun.reshape(-1, 2) ** 2) * 2.0))
-    return _pose_of(best.x[0:3], best.x[3:6]), _pose_of(best.x[6:9], best.x[9:12]), rms
+    return pose_of(best.x[0:3], best.x[3:6]), pose_of(best.x[6:9], best.x[9:12]), rms

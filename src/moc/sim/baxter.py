@@ -26,6 +26,7 @@ import numpy as np
 
 from moc.errors import ConfigError
 from moc.geometry import FloatArray, Pose, matrix_to_quat
+from moc.robot.kinematics import SerialChain
 from moc.types import Fingers, Workspace
 
 JOINT_NAMES: tuple[str, ...] = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
@@ -349,3 +350,21 @@ GRIPPER_CTRL_OVERSHOOT_M = 0.02
 def arm_equality_xml() -> str:
     """The <equality> children: the two fingers move together like Baxter's single drive."""
     return '<joint joint1="finger_r" joint2="finger_l" polycoef="0 1 0 0 0" solref="0.004 1"/>'
+
+
+def serial_chain() -> SerialChain:
+    """The right arm's kinematic chain as Baxter publishes it (the URDF origins above): what
+    a driver hands the calibration, the same chain the simulated arm is built from."""
+
+    def origin(xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> Pose:
+        return Pose.from_rotation(rpy_to_matrix(rpy), np.asarray(xyz, dtype=np.float64))
+
+    base = Pose(position_m=np.asarray(BASE_XYZ_IN_TABLE_M, dtype=np.float64))
+    return SerialChain(
+        table_T_base=base @ origin(ARM_MOUNT_XYZ_M, ARM_MOUNT_RPY_RAD),
+        joint_origins=tuple(origin(xyz, rpy) for xyz, rpy in JOINT_ORIGINS),
+        flange_T_hand=Pose.from_rotation(
+            _RIGHT_HAND_R_GRIPPER, np.array([0.0, 0.0, WRIST_TO_HAND_Z_M])
+        )
+        @ Pose(position_m=np.array([0.0, 0.0, HAND_SITE_Z_M])),
+    )

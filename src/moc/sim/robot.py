@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import FloatArray, Pose, crane_pose, crane_yaw, wrap_angle
 from moc.robot.clock import Clock, TimeModel, joint_move_time_s
+from moc.robot.kinematics import SerialChain
 from moc.robot.lifecycle import Closes
 from moc.sim import baxter, camera_sweep
 from moc.sim.config import SimConfig
@@ -34,6 +35,8 @@ _JOINT_STEP_RAD = 0.02
 _W_LIMITS = (baxter.JOINT_LOWER_RAD, baxter.JOINT_UPPER_RAD)
 # A straight-line waypoint may not jump further than this in any joint.
 _MAX_WAYPOINT_JUMP_RAD = 0.3
+# Baxter's published chain (its URDF), the same for every simulated arm.
+_CHAIN = baxter.serial_chain()
 # The gripper reports holding when the fingers stop this much short of fully closed.
 HOLDING_MARGIN_M = 0.001
 
@@ -161,6 +164,12 @@ class SimRobot(Closes):
     def intrinsics(self) -> CameraIntrinsics:
         """The wrist camera's intrinsics."""
         return self._intrinsics
+
+    @property
+    def kinematics(self) -> SerialChain:
+        """The arm's published kinematic chain (moc.robot.kinematics.JointSensing): the one
+        hand_pose() applies to the encoders."""
+        return _CHAIN
 
     def joint_positions(self) -> FloatArray:
         """Arm joint angles (7,), rad, order s0 s1 e0 e1 w0 w1 w2, as the encoders read them."""

@@ -89,28 +89,42 @@ def gripper_vs_camera_mm(robot: SimRobot, cal: CameraCalibration) -> NDArray[np.
                 asked = _camera_centred(
                     point[0] + 0.02, point[1] - 0.01, height, yaw, cal.hand_T_camera
                 )
-                origin, direction = _calibrated_ray(robot, cal, _believed(robot, asked), point)
+                origin, direction = _calibrated_ray(robot, cal, _believed(robot, cal, asked), point)
                 # The believed point whose gripper pose lands on the real point, on the ray.
                 target = point.copy()
                 for _ in range(3):
                     on_ray = origin + float(np.dot(target - origin, direction)) * direction
                     x_m, y_m, z_m = (float(v) for v in on_ray)
-                    reached = _true_hand(robot, crane_pose(x_m, y_m, z_m, 0.0)).position_m
+                    reached = _true_hand(robot, cal, crane_pose(x_m, y_m, z_m, 0.0)).position_m
                     target = point - (reached - on_ray)
                 errors.append(1000.0 * np.linalg.norm(np.cross(target - origin, direction)))
     return np.asarray(errors)
 
 
-def _believed(robot: SimRobot, asked: Pose) -> Pose:
-    """The hand pose the robot reports after moving to asked (its IK's reachable pose)."""
-    return robot.ik.forward(robot.ik.solve(asked, seed=robot.joint_positions()))
+def _measured_offsets(cal: CameraCalibration) -> NDArray[np.float64]:
+    """The joint offsets the calibration measured (zeros: none measured)."""
+    return np.asarray(cal.joint_offsets_rad if cal.joint_offsets_rad is not None else np.zeros(7))
 
 
-def _true_hand(robot: SimRobot, believed: Pose) -> Pose:
-    """Where the hand really is when the robot believes it is at believed (no rest error)."""
+def _joints_for(robot: SimRobot, cal: CameraCalibration, pose: Pose) -> NDArray[np.float64]:
+    """The readings at which the calibrated robot's frame has the hand at pose (the frame
+    of its corrected kinematics when the calibration measured joint offsets)."""
+    q = robot.ik.solve(pose, seed=np.asarray(robot.joint_positions()))
+    if cal.joint_offsets_rad is None:
+        return q
+    return robot.kinematics.solve(pose, seed_rad=q, offsets_rad=_measured_offsets(cal))
+
+
+def _believed(robot: SimRobot, cal: CameraCalibration, asked: Pose) -> Pose:
+    """The hand pose the calibrated robot reports after moving to asked (reachable)."""
+    return robot.kinematics.forward(_joints_for(robot, cal, asked) + _measured_offsets(cal))
+
+
+def _true_hand(robot: SimRobot, cal: CameraCalibration, believed: Pose) -> Pose:
+    """Where the hand really is when the calibrated robot believes it is at believed (no
+    rest error)."""
     offsets = np.asarray(robot.workcell.imperfections.arm.joint_offset_rad)
-    q = robot.ik.solve(believed, seed=np.asarray(robot.joint_positions()))
-    return robot.ik.forward(q + offsets)
+    return robot.ik.forward(_joints_for(robot, cal, believed) + offsets)
 
 
 def _camera_sees_m(
@@ -118,7 +132,7 @@ def _camera_sees_m(
 ) -> NDArray[np.float64]:
     """Where the calibrated camera, 0.3 m over point_m, says the table point is (believed)."""
     asked = _camera_centred(point_m[0] + 0.02, point_m[1] - 0.01, 0.30, 0.0, cal.hand_T_camera)
-    origin, direction = _calibrated_ray(robot, cal, _believed(robot, asked), point_m)
+    origin, direction = _calibrated_ray(robot, cal, _believed(robot, cal, asked), point_m)
     return np.asarray(origin + (table_z_m - origin[2]) / direction[2] * direction)
 
 
@@ -129,7 +143,7 @@ def _calibrated_ray(
     camera, with the hand believed at believed, sees the true point_m (the true camera's
     pixel, undistorted with the calibrated lens)."""
     wrist = robot.wrist_truth
-    camera = _true_hand(robot, believed) @ wrist.hand_T_camera
+    camera = _true_hand(robot, cal, believed) @ wrist.hand_T_camera
     seen = camera.inverse().transform_point(point_m).reshape(1, 3)
     true_k, true_d = wrist.intrinsics.matrix(), np.asarray(wrist.errors.distortion)
     pixel, _ = cv2.projectPoints(seen, np.zeros(3), np.zeros(3), true_k, true_d)
@@ -161,8 +175,8 @@ def range_vs_camera_mm(
     for dx in _POINT_OFFSETS_M:
         for dy in _POINT_OFFSETS_M:
             for hand_z, yaw in ((0.12, 0.0), (0.15, 1.0), (0.20, -1.0)):
-                believed = _believed(robot, crane_pose(0.03 + dx, -0.03 + dy, hand_z, yaw))
-                beam = _true_hand(robot, believed) @ true_h_T_r
+                believed = _believed(robot, cal, crane_pose(0.03 + dx, -0.03 + dy, hand_z, yaw))
+                beam = _true_hand(robot, cal, believed) @ true_h_T_r
                 direction = beam.rotation[:, 2]
                 reading_m = -beam.position_m[2] / direction[2]  # to the table top, z = 0
                 hit = beam.position_m + reading_m * direction
