@@ -73,6 +73,9 @@ def test_a_simulated_arm_reports_its_joints_and_kinematics() -> None:
         robot.move_hand(command)
         reached_m = robot.workcell.hand_pose().distance_to(goal)[0]
         assert reached_m < 1e-3 and robot.hand_pose().distance_to(goal)[0] > 3 * reached_m
+        # A pose no readings near the arm's reach is sent as it is (the arm's solver says).
+        far = crane_pose(3.0, 0.0, 0.2)
+        assert correction.command(far)[0] is far
 
 
 def test_a_pose_blends_along_a_sweep() -> None:

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from moc.errors import UnreachableError
 from moc.geometry import FloatArray, Pose
 from moc.robot.kinematics import JointSensing
 
@@ -42,9 +43,16 @@ class JointCorrection:
         self, table_T_hand: Pose, seed_rad: FloatArray | None = None
     ) -> tuple[Pose, FloatArray]:
         """(the pose to send the arm, its readings there) for the hand to reach table_T_hand
-        in the corrected frame; readings found near seed_rad (default the arm's now)."""
+        in the corrected frame; readings found near seed_rad (default the arm's now).
+
+        When no readings near the seed reach it (a pose far from where the arm is, past a
+        joint's turn), the pose is sent as it is: the arm's own solver decides whether it
+        is reachable, and the hand lands within the correction's millimetres."""
         seed = self.robot.joint_positions() if seed_rad is None else seed_rad
-        joints = self.chain.solve(table_T_hand, seed_rad=seed, offsets_rad=self.offsets)
+        try:
+            joints = self.chain.solve(table_T_hand, seed_rad=seed, offsets_rad=self.offsets)
+        except UnreachableError:
+            return table_T_hand, np.asarray(seed, dtype=np.float64)
         return self.chain.forward(joints), joints
 
 
