@@ -122,10 +122,10 @@ def test_the_ir_finds_the_box_itself_when_the_cameras_guess_misses_it() -> None:
             range_offset_m=cal.range_offset_m,
             table_z_m=cal.table_z_camera_m,
         )
-        # The measured offset halves the IR's disagreement with the camera (7.3 -> 2.3 mm
-        # before the lens views of the image's top corners, 5.7 -> 3.3 mm since: this
-        # robot's joint errors leave ~3 mm that only a kinematic calibration would remove).
-        assert float(np.median(errors)) < min(3.5, 0.7 * float(np.median(uncorrected)))
+        # The measured offset removes most of the IR's disagreement with the camera: 4.2 ->
+        # 0.6 mm with the joint zeros fitted (5.7 -> 3.3 mm before, when this robot's joint
+        # errors were left in the believed frame).
+        assert float(np.median(errors)) < min(1.2, 0.3 * float(np.median(uncorrected)))
 
 
 def test_the_ir_offset_averages_the_arms_rest_error_over_views_and_lines() -> None:
