@@ -159,6 +159,10 @@ def run_object(task: tuple[int, str, int, int, bool, str]) -> dict[str, Any]:
             station = calibrated_station(station, Path(cache) / "cal")
             robot: Any = station.robot
             rng = np.random.default_rng([seed, index])
+            # The scan left the object on its spot: the operator takes it off, so that the
+            # robot's survey of the table is bare (else the spot it leaves is a change too,
+            # and the robot may go for that).
+            station.operator.remove_object(name)
             start = place_and_detect(station, model, name, rng)
             model = fit_grasps(robot, model)
             out["finger_slots"] = [slot_for_gap(robot, gap) for gap, _ in finger_groups(model)]
