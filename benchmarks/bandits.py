@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from common import Stopwatch, machine_info, results_path, write_results
+from common import Stopwatch, git_commit, machine_info, results_path, write_results
 from moc.learning import BANDITS, make_bandit
 
 RESULTS = results_path("bandits")
@@ -122,6 +122,8 @@ def make_summary(per_strength: dict[str, Any], budgets: list[int]) -> dict[str, 
     robot = per_strength["1"]
     return {
         "world": WORLD,
+        "commit": git_commit(),
+        "command": " ".join(["benchmarks/bandits.py", *sys.argv[1:]]),
         "budgets": budgets,
         "p_good": {name: robot["algorithms"][name]["p_good"] for name in BANDITS},
         "best": robot["best"],

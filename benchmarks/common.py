@@ -14,6 +14,7 @@ import importlib
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -21,6 +22,22 @@ from pathlib import Path
 from typing import Any
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def git_commit() -> str:
+    """The checkout's commit (with -dirty when files differ from it)."""
+
+    def git(*words: str) -> str:
+        return subprocess.run(
+            ["git", *words],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=RESULTS_DIR.parent.parent,
+        ).stdout.strip()
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    return commit + ("-dirty" if git("status", "--porcelain", "--", "src", "benchmarks") else "")
 
 
 def results_path(name: str) -> Path:

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from typing import Any
 
-from common import print_table
+from common import git_commit, print_table
 from server_hostile import hostile_summary, print_hostile
 
 from .photo import PHOTO_NOISE
 from .search import DEEP_PAGES, QUERY_KINDS
-from .shared import INGEST_TARGET_MODELS_S, SEARCH_P99_TARGET_MS, SRC, size_label
+from .shared import INGEST_TARGET_MODELS_S, SEARCH_P99_TARGET_MS, size_label
 
 PARTS = ("search", "ingest", "photo", "hostile")
 
@@ -294,18 +293,6 @@ def print_tables(result: dict[str, Any]) -> None:
 
 
 # ---------------------------------------------------------------------- merged runs
-def git_commit() -> str:
-    """The checkout's commit (with -dirty when files differ from it)."""
-
-    def git(*words: str) -> str:
-        return subprocess.run(
-            ["git", *words], capture_output=True, text=True, check=False, cwd=SRC.parent
-        ).stdout.strip()
-
-    commit = git("rev-parse", "--short", "HEAD") or "unknown"
-    return commit + ("-dirty" if git("status", "--porcelain", "--", "src", "benchmarks") else "")
-
-
 def merge_results(previous: dict[str, Any], out: dict[str, Any], ran: set[str]) -> dict[str, Any]:
     """out with the parts not run now kept from previous; runs says which run gave which."""
     merged = {**previous, **{k: v for k, v in out.items() if k not in PARTS}}

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from moc.errors import ConfigError, UnreachableError
 from moc.geometry import FloatArray, Pose
@@ -31,23 +32,6 @@ def _rot_z(angle_rad: float) -> FloatArray:
     return np.array(
         [[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
     )
-
-
-def _rotvec(rotation: FloatArray) -> FloatArray:
-    """Axis-angle (3,) of a rotation (3, 3) near identity (the solver's small errors)."""
-    vee = np.array(
-        [
-            rotation[2, 1] - rotation[1, 2],
-            rotation[0, 2] - rotation[2, 0],
-            rotation[1, 0] - rotation[0, 1],
-        ]
-    )
-    sin_a = 0.5 * float(np.linalg.norm(vee))
-    cos_a = 0.5 * (float(np.trace(rotation)) - 1.0)
-    angle = float(np.arctan2(sin_a, cos_a))
-    if sin_a < 1e-12:
-        return np.asarray(0.5 * vee)
-    return np.asarray(vee * (angle / (2.0 * sin_a)))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -74,30 +58,32 @@ class SerialChain:
             raise ConfigError(f"the chain needs {self.joints} finite joint angles, got {q}")
         return q
 
-    def forward(self, joint_rad: Sequence[float] | FloatArray) -> Pose:
-        """table_T_hand at the joint angles (rad)."""
-        q = self._check(joint_rad)
-        out = self.table_T_base.matrix()
-        for origin, angle in zip(self.joint_origins, q, strict=True):
-            out = out @ origin.matrix() @ _rot_z(float(angle))
-        return Pose.from_matrix(out @ self.flange_T_hand.matrix())
-
-    def jacobian(self, joint_rad: Sequence[float] | FloatArray) -> FloatArray:
-        """(6, n): the hand's linear (m/rad) and angular velocity per joint, table frame."""
-        q = self._check(joint_rad)
+    def _pass(self, q: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
+        """One walk down the chain: table_T_hand (4, 4) and each joint's frame (4, 4)."""
         frames = []
         out = self.table_T_base.matrix()
         for origin, angle in zip(self.joint_origins, q, strict=True):
             out = out @ origin.matrix()
-            frames.append(out.copy())
+            frames.append(out)
             out = out @ _rot_z(float(angle))
-        hand = (out @ self.flange_T_hand.matrix())[:3, 3]
-        jac = np.zeros((6, self.joints))
+        return out @ self.flange_T_hand.matrix(), frames
+
+    @staticmethod
+    def _jacobian(hand: FloatArray, frames: list[FloatArray]) -> FloatArray:
+        jac = np.zeros((6, len(frames)))
         for i, frame in enumerate(frames):
             axis, point = frame[:3, 2], frame[:3, 3]
-            jac[:3, i] = np.cross(axis, hand - point)
+            jac[:3, i] = np.cross(axis, hand[:3, 3] - point)
             jac[3:, i] = axis
         return jac
+
+    def forward(self, joint_rad: Sequence[float] | FloatArray) -> Pose:
+        """table_T_hand at the joint angles (rad)."""
+        return Pose.from_matrix(self._pass(self._check(joint_rad))[0])
+
+    def jacobian(self, joint_rad: Sequence[float] | FloatArray) -> FloatArray:
+        """(6, n): the hand's linear (m/rad) and angular velocity per joint, table frame."""
+        return self._jacobian(*self._pass(self._check(joint_rad)))
 
     def solve(
         self,
@@ -116,13 +102,12 @@ class SerialChain:
         offsets = np.zeros(self.joints) if offsets_rad is None else self._check(offsets_rad)
         goal = table_T_hand.matrix()
         for _ in range(_MAX_ITERS):
-            here = self.forward(q + offsets).matrix()
-            error = np.concatenate(
-                [goal[:3, 3] - here[:3, 3], _rotvec(goal[:3, :3] @ here[:3, :3].T)]
-            )
+            here, frames = self._pass(q + offsets)
+            turn = Rotation.from_matrix(goal[:3, :3] @ here[:3, :3].T).as_rotvec()
+            error = np.concatenate([goal[:3, 3] - here[:3, 3], turn])
             if np.linalg.norm(error[:3]) < _TOL_POS_M and np.linalg.norm(error[3:]) < _TOL_ROT_RAD:
                 return q
-            jac = self.jacobian(q + offsets)
+            jac = self._jacobian(here, frames)
             step = jac.T @ np.linalg.solve(jac @ jac.T + _DAMPING * np.eye(6), error)
             biggest = float(np.max(np.abs(step)))
             if biggest > _MAX_STEP_RAD:
